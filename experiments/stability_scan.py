@@ -1,0 +1,79 @@
+"""Still-water scan of the METHOD.md choices: which variants stay at rest, and how accurate.
+
+    python experiments/stability_scan.py --l0 0.02 --end-time 1.0 [--out experiments/results/stability_scan.csv]
+
+For each variant: status, time of failure, final largest fluid speed, mean probe pressure over
+the last 20 % of the run against rho g d (d = effective water depth above the probe), CG iterations.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+
+import numpy as np
+
+from mpsjax import config, simulate
+from mpsjax.io import read_series
+
+BARE = {"solver.gradient": "sum", "solver.gradient_correction": False, "solver.wall_pressure_in_gradient": "solved",
+        "solver.surface_fluid": "F", "solver.surface_wall": "F_or_nd", "solver.surface_nd_beta": 0.97,
+        "solver.density_source": "full", "solver.collision": False, "run.settle_time": 0.0}
+# a ladder from METHOD.md's bare formulation to the default, one change per row, then ablations
+VARIANTS = {
+    "1 bare METHOD.md: (Pj+Pi), walls solved, full n-source": BARE,
+    "2 + collision (prototype)": {**BARE, "solver.collision": True},
+    "3 + corrected (Pj-Pi) gradient": {**BARE, "solver.collision": True, "solver.gradient": "diff", "solver.gradient_correction": True},
+    "4 + wall pressure excluded from gradient": {**BARE, "solver.collision": True, "solver.gradient": "diff", "solver.gradient_correction": True, "solver.wall_pressure_in_gradient": "excluded"},
+    "5 + fluid surface |F| or n* test": {**BARE, "solver.collision": True, "solver.gradient": "diff", "solver.gradient_correction": True, "solver.wall_pressure_in_gradient": "excluded", "solver.surface_fluid": "F_or_nd"},
+    "6 + compression-only n-source": {**BARE, "solver.collision": True, "solver.gradient": "diff", "solver.gradient_correction": True, "solver.wall_pressure_in_gradient": "excluded", "solver.surface_fluid": "F_or_nd", "solver.density_source": "compression"},
+    "7 + beta = 0.95 (solver defaults)": {"run.settle_time": 0.0},
+    "8 + 0.2 s relaxed start (bundled config)": {},
+    "A default without collision": {"solver.collision": False},
+    "B default without clamping": {"solver.clamp_negative": False},
+    "C default with gamma = 1 (original source)": {"solver.gamma": 1.0},
+    "D default with Koshizuka (Pj-Pmin) gradient": {"solver.gradient": "min", "solver.gradient_correction": False, "solver.wall_pressure_in_gradient": "solved"},
+    "E default with shifting A = 0.002": {"solver.shifting": 0.002},
+}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--l0", type=float, default=0.02)
+    ap.add_argument("--end-time", type=float, default=1.0)
+    ap.add_argument("--precision", default="float64")
+    ap.add_argument("--only", nargs="*", default=None, help="substrings of variant names to run")
+    ap.add_argument("--out", default="experiments/results/stability_scan.csv")
+    a = ap.parse_args(argv)
+    simulate.enable_compilation_cache()
+    base = config.load("configs/hydrostatic.toml")
+    rows = []
+    for name, ov in VARIANTS.items():
+        if a.only and not any(s in name for s in a.only):
+            continue
+        cfg = base.with_overrides({"l0": a.l0, "run.end_time": a.end_time, "solver.precision": a.precision, **ov})
+        out = f"/tmp/mpsjax_scan/{abs(hash(name))}"
+        s = simulate.run(cfg, out, progress=False)
+        d = read_series(os.path.join(out, "series.csv"))
+        n = len(d["time"])
+        tail = slice(int(0.8 * n), n) if n else slice(0, 0)
+        depth = (s["particles"]["fluid"] / round(cfg.tank.length / cfg.l0)) * cfg.l0  # lattice rows * l0
+        res = {"variant": name, "status": s["status"], "end_or_failure_s": s["simulated_time"],
+               "final_max_speed_m_s": s["final_max_speed"], "cg_mean": s["cg_iterations"]["mean"]}
+        for p in cfg.probes:
+            exp = cfg.fluid.density * cfg.fluid.gravity * (depth - p.position[-1])
+            v = np.array(d[p.name])[tail]
+            res[f"{p.name}_err_pct"] = 100 * (v.mean() / exp - 1) if len(v) else float("nan")
+            res[f"{p.name}_std_Pa"] = v.std() if len(v) else float("nan")
+        rows.append(res)
+        print(" | ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in res.items()), flush=True)
+    os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
+    with open(a.out, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

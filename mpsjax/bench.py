@@ -1,0 +1,119 @@
+"""Benchmark of the compiled step: ``mpsjax bench`` or ``python experiments/bench.py``.
+
+For the reference tank (still water, 0.92 x 0.62, 0.31 m deep, 2-D) at each l0 and precision:
+compile time, seconds per step (mean and standard deviation over repeats), particle-steps per
+second, CG iterations per step, and the share of a step spent in the neighbour search and in the
+pressure solve.  The shares come from timing, on the same state, the neighbour build alone and the
+step with the CG capped at one iteration; the solve share is (t_step - t_step_cg1) / t_step scaled
+by iterations / (iterations - 1).  Prints a Markdown table and writes it as CSV.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import platform
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import config, neighbors, scene, simulate
+
+FIELDS = ["l0", "precision", "particles", "fluid", "compile_s", "s_per_step", "s_per_step_std",
+          "particle_steps_per_s", "particle_steps_per_s_std", "cg_iters_mean", "share_neighbors", "share_solve"]
+
+
+def bench_case(cfg: config.Config, steps: int, repeats: int) -> dict:
+    """Time one config: returns a row of FIELDS."""
+    prep = simulate.prepare(cfg)
+    st, params, consts, state = prep.static, prep.params, prep.consts, prep.state
+    fn, compile_s = simulate.compiled_chunk(st, steps, state, params, consts)
+    big = jnp.int32(2**30)
+    state, obs = fn(state, params, consts, big)  # warm-up (and move off the initial lattice)
+    jax.block_until_ready(state)
+    times, iters = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        state, obs = fn(state, params, consts, big)
+        jax.block_until_ready(state)
+        times.append((time.perf_counter() - t0) / steps)
+        iters.append(float(np.mean(obs.cg_iters)))
+    t_step = float(np.mean(times))
+    active = consts.kind != scene.INACTIVE
+    build = jax.jit(neighbors.build, static_argnums=0)
+    jax.block_until_ready(build(st.spec, state.pos, active))
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        nl = build(st.spec, state.pos, active)
+    jax.block_until_ready(nl)
+    t_nbr = (time.perf_counter() - t0) / steps
+    st1 = st._replace(cg_max_iter=1)
+    fn1, _ = simulate.compiled_chunk(st1, steps, state, params, consts)
+    jax.block_until_ready(fn1(state, params, consts, big))
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn1(state, params, consts, big))
+    t_cg1 = (time.perf_counter() - t0) / steps
+    it = float(np.mean(iters))
+    share_solve = max(0.0, (t_step - t_cg1) / t_step * it / max(it - 1.0, 1.0))
+    n = int(np.asarray(active).sum())
+    pps = [n / t for t in times]
+    return {"l0": cfg.l0, "precision": cfg.solver.precision, "particles": n,
+            "fluid": int((np.asarray(consts.kind) == scene.FLUID).sum()), "compile_s": compile_s,
+            "s_per_step": t_step, "s_per_step_std": float(np.std(times)), "particle_steps_per_s": float(np.mean(pps)),
+            "particle_steps_per_s_std": float(np.std(pps)), "cg_iters_mean": it,
+            "share_neighbors": t_nbr / t_step, "share_solve": share_solve}
+
+
+def table(rows: list[dict]) -> str:
+    """Markdown table of benchmark rows."""
+    head = ("| l0 | precision | particles (fluid) | compile s | ms/step (std) | particle-steps/s (std) | "
+            "CG it/step | neighbours | solve |\n|---|---|---|---|---|---|---|---|---|")
+    lines = [head]
+    for r in rows:
+        lines.append(f"| {r['l0']:g} | {r['precision']} | {r['particles']} ({r['fluid']}) | {r['compile_s']:.1f} | "
+                     f"{1e3 * r['s_per_step']:.1f} ({1e3 * r['s_per_step_std']:.1f}) | "
+                     f"{r['particle_steps_per_s']:.3g} ({r['particle_steps_per_s_std']:.2g}) | {r['cg_iters_mean']:.1f} | "
+                     f"{100 * r['share_neighbors']:.0f} % | {100 * r['share_solve']:.0f} % |")
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    """Run the benchmark grid of args (l0 list, precision list, steps, repeats, out)."""
+    base = config.load(os.path.join(os.path.dirname(__file__), "..", "configs", "hydrostatic.toml")) \
+        if getattr(args, "config", None) is None else config.load(args.config)
+    rows = []
+    for l0 in args.l0:
+        for prec in args.precision:
+            cfg = base.with_overrides({"l0": l0, "solver.precision": prec,
+                                       "solver.cg_tol": 1e-5 if prec == "float32" else 1e-8})
+            rows.append(bench_case(cfg, args.steps, args.repeats))
+            print(f"done l0={l0} {prec}", file=sys.stderr, flush=True)
+    dev = jax.devices()[0]
+    print(f"device: {dev.platform} ({dev.device_kind}), {os.cpu_count()} CPUs, {platform.processor() or platform.machine()}")
+    print(table(rows))
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    with open(args.out, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    print(f"written {args.out}", file=sys.stderr)
+    return 0
+
+
+def _parser():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default=None, help="scene (default configs/hydrostatic.toml)")
+    ap.add_argument("--out", default="experiments/results/bench.csv")
+    ap.add_argument("--l0", type=float, nargs="+", default=[0.01, 0.007])
+    ap.add_argument("--precision", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
+    ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--repeats", type=int, default=5)
+    return ap
+
+
+if __name__ == "__main__":
+    simulate.enable_compilation_cache()
+    sys.exit(main(_parser().parse_args()))

@@ -1,0 +1,495 @@
+"""Experiment configuration: TOML schema, defaults, ``--set`` overrides and validation.
+
+A config is a nested dict validated against :data:`SCHEMA` into frozen dataclasses
+(:class:`Config`).  Every field has a type, an allowed range or set of choices, a default and
+a one-line doc; :func:`schema_markdown` renders the table that README.md shows.  Every error
+is a :class:`ConfigError` naming the dotted key, the value and what is allowed.
+
+Which numbers are *static* (they change array shapes or control flow and cause a recompile)
+and which are *traced* (they may be swept or differentiated) is decided in one place:
+:func:`mpsjax.simulate.split` (see ``STATIC_FIELDS`` there).
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+__all__ = ["ConfigError", "Config", "load", "loads", "parse_override", "to_toml", "schema_markdown"]
+
+
+class ConfigError(ValueError):
+    """A bad config value: ``key`` is a dotted path such as ``baffles.0.height``."""
+
+    def __init__(self, key: str, value: Any, allowed: str):
+        self.key, self.value, self.allowed = key, value, allowed
+        super().__init__(f"{key} = {value!r}: {allowed}")
+
+
+# --------------------------------------------------------------------------- field specs
+@dataclass(frozen=True)
+class F:
+    """One schema field: kind in {'float', 'int', 'bool', 'str', 'vec', 'range'}."""
+
+    kind: str
+    default: Any
+    doc: str
+    lo: float | None = None  # inclusive lower bound
+    hi: float | None = None  # inclusive upper bound
+    lo_open: bool = False  # lower bound exclusive
+    choices: tuple | None = None
+    length: tuple[int, ...] | None = None  # allowed vector lengths
+
+
+def _num(kind, default, doc, lo=None, hi=None, lo_open=False):
+    return F(kind, default, doc, lo=lo, hi=hi, lo_open=lo_open)
+
+
+SECTIONS: dict[str, dict[str, F]] = {
+    "": {
+        "dim": F("int", 2, "spatial dimension (2: x-vertical plane; 3: x, y across the width, z vertical)", choices=(2, 3)),
+        "l0": _num("float", 0.01, "initial particle spacing, m", lo=0.0, hi=1.0, lo_open=True),
+    },
+    "tank": {
+        "length": _num("float", 0.92, "inner length along x, m", lo=0.0, lo_open=True),
+        "width": _num("float", 0.46, "inner width along y (3-D only), m", lo=0.0, lo_open=True),
+        "height": _num("float", 0.62, "inner height, m", lo=0.0, lo_open=True),
+        "fill_depth": _num("float", 0.31, "still-water depth of the default fill, m (0: no default fill; use [[blocks]])", lo=0.0),
+        "closed": F("bool", True, "tank has a lid (a wall at the top)"),
+    },
+    "fluid": {
+        "density": _num("float", 1000.0, "density, kg/m^3", lo=1.0, hi=1e5),
+        "viscosity": _num("float", 1.0e-6, "kinematic viscosity, m^2/s", lo=0.0, hi=1.0),
+        "gravity": _num("float", 9.81, "gravitational acceleration (downwards along the vertical axis), m/s^2", lo=0.0, hi=100.0),
+    },
+    "solver": {
+        "dt": _num("float", 5e-4, "time step, s", lo=0.0, hi=0.1, lo_open=True),
+        "gamma": _num("float", 0.01, "weight of the number-density source term (0: pure divergence; 1: original MPS)", lo=0.0, hi=1.0),
+        "re_nd": _num("float", 2.1, "kernel radius for number density, gradient, divergence, surface, in l0", lo=1.0, hi=4.0, lo_open=True),
+        "re_lap": _num("float", 4.0, "kernel radius for the Laplacian (viscosity, pressure equation), in l0", lo=1.0, hi=6.0, lo_open=True),
+        "surface_threshold": _num("float", 0.9, "free surface when |F| > threshold * |F|0", lo=0.0, hi=2.0, lo_open=True),
+        "surface_nd_beta": _num("float", 0.95, "number-density test threshold beta: 'n* < beta n0'", lo=0.0, hi=1.0),
+        "surface_fluid": F("str", "F_or_nd", "free-surface rule for fluid particles: |F| test only, both tests, or either", choices=("F", "F_and_nd", "F_or_nd")),
+        "surface_wall": F("str", "F_or_nd", "free-surface (dry) rule for wall particles: |F| test only, or either test", choices=("F", "F_or_nd")),
+        "density_source": F("str", "compression", "number-density part of the source: 'full' (n*-n0); 'compression' (max(n*-n0, 0)); 'interior' (full where no free-surface particle is within re_nd, compression only next to the surface, whose deficient support is no density error)", choices=("full", "compression", "interior")),
+        "cg_tol": _num("float", 1e-8, "relative residual at which CG stops", lo=0.0, hi=0.1, lo_open=True),
+        "cg_max_iter": _num("int", 1000, "CG iteration cap (hitting it is a reported failure)", lo=1, hi=100000),
+        "precision": F("str", "float64", "floating-point precision of the particle state", choices=("float32", "float64")),
+        "gradient": F("str", "diff", "pressure-gradient pair term: 'sum' (P_j+P_i), 'min' (P_j-min P), 'diff' (P_j-P_i), 'cmps' (P_i+P_j-Pmin_i-Pmin_j), 'diff_rs' (diff, repulsive towards surface neighbours)", choices=("sum", "min", "diff", "cmps", "diff_rs")),
+        "gradient_correction": F("bool", True, "multiply the gradient by the corrective matrix (exact for linear fields)"),
+        "wall_pressure_in_gradient": F("str", "excluded", "pressure wall particles contribute to the fluid gradient", choices=("solved", "zero", "excluded")),
+        "clamp_negative": F("bool", True, "set negative pressures to zero after the solve"),
+        "compressibility": _num("float", 0.0, "alpha, Pa^-1: adds rho*alpha/dt^2 to the diagonal (0: incompressible)", lo=0.0, hi=1e-6),
+        "collision": F("bool", True, "collision (anti-penetration) model for close fluid pairs"),
+        "collision_distance": _num("float", 0.8, "collision distance, in l0", lo=0.0, hi=1.0, lo_open=True),
+        "restitution": _num("float", 0.2, "collision restitution coefficient", lo=0.0, hi=1.0),
+        "shifting": _num("float", 0.0, "particle-shifting coefficient A: dr = -A l0^2 grad C each step (0 disables)", lo=0.0, hi=1.0),
+        "shifting_max": _num("float", 0.1, "largest shift per step, in l0", lo=0.0, hi=1.0),
+        "wall_layers": _num("int", 0, "solid layers solved in the pressure equation (0: as many as re_lap reaches)", lo=0, hi=10),
+        "dummy_layers": _num("int", 0, "solid layers outside them, in number density only (0: as many as re_nd reaches)", lo=0, hi=10),
+        "neighbor_skin": _num("float", 0.3, "neighbour-list margin beyond re_lap, in l0", lo=0.0, hi=2.0),
+        "cfl_max": _num("float", 0.5, "a step with max|u| dt / l0 above this is a reported failure", lo=0.0, hi=10.0, lo_open=True),
+    },
+    "probe": {
+        "radius": _num("float", 2.1, "probe averaging radius, in l0", lo=0.5, hi=6.0),
+        "offset": _num("float", 1.0, "sampling point moved this far into the fluid along the wall normal, in l0", lo=0.0, hi=5.0),
+        "particles": F("str", "fluid", "particles averaged: 'fluid' or 'fluid_wall' (fluid and wet wall particles)", choices=("fluid", "fluid_wall")),
+    },
+    "motion": {
+        "kind": F("str", "none", "prescribed tank motion (only 'none' for now)", choices=("none",)),
+    },
+    "run": {
+        "end_time": _num("float", 1.0, "simulated time, s", lo=0.0, hi=1e4, lo_open=True),
+        "output_interval": _num("float", 0.005, "series row interval, s: each row is the mean of the per-step values over it (box filter)", lo=0.0, hi=100.0, lo_open=True),
+        "settle_time": _num("float", 0.0, "relaxed start: damped steps before t = 0 (not in the series), s", lo=0.0, hi=100.0),
+        "settle_damping": _num("float", 0.02, "fraction of fluid velocity removed per settle step", lo=0.0, hi=1.0),
+        "chunk_steps": _num("int", 0, "steps per compiled chunk between host checks (0: one output interval, at least 50 steps)", lo=0, hi=100000),
+        "progress": F("bool", True, "progress bar on stderr"),
+    },
+}
+
+TABLES: dict[str, dict[str, F]] = {
+    "blocks": {
+        "lower": F("vec", None, "lower corner of a fluid box, tank frame, m ([x, z] in 2-D, [x, y, z] in 3-D)", length=(2, 3)),
+        "upper": F("vec", None, "upper corner of the box, m; the box is filled on the l0 lattice", length=(2, 3)),
+    },
+    "baffles": {
+        "x_start": _num("float", 0.0, "x of the plate's left end, m (0: attached to the left wall)", lo=0.0),
+        "length": _num("float", 0.3, "plate length along x, m", lo=0.0, lo_open=True),
+        "thickness": _num("float", 0.014, "plate thickness, m (particle layers: round(thickness / l0), at least 1)", lo=0.0, lo_open=True),
+        "height": _num("float", None, "height of the plate's mid-plane above the bottom, m", lo=0.0, lo_open=True),
+    },
+    "probes": {
+        "name": F("str", None, "column name in series.csv"),
+        "position": F("vec", None, "point on a wall face, tank frame, m ([x, z] in 2-D, [x, y, z] in 3-D)", length=(2, 3)),
+    },
+    "gauges": {
+        "name": F("str", None, "column name in series.csv (water level, m)"),
+        "x": _num("float", None, "x of the gauge, m", lo=0.0),
+    },
+}
+
+
+# --------------------------------------------------------------------------- dataclasses
+def _dc(name: str, spec: dict[str, F]):
+    ns = {"__annotations__": {k: Any for k in spec}}
+    for k, f in spec.items():
+        ns[k] = field(default=f.default)
+    return dataclass(frozen=True)(type(name, (), ns))
+
+
+Tank = _dc("Tank", SECTIONS["tank"])
+Fluid = _dc("Fluid", SECTIONS["fluid"])
+Solver = _dc("Solver", SECTIONS["solver"])
+ProbeOptions = _dc("ProbeOptions", SECTIONS["probe"])
+Motion = _dc("Motion", SECTIONS["motion"])
+Run = _dc("Run", SECTIONS["run"])
+Block = _dc("Block", TABLES["blocks"])
+Baffle = _dc("Baffle", TABLES["baffles"])
+Probe = _dc("Probe", TABLES["probes"])
+Gauge = _dc("Gauge", TABLES["gauges"])
+
+_SECTION_CLS = {"tank": Tank, "fluid": Fluid, "solver": Solver, "probe": ProbeOptions, "motion": Motion, "run": Run}
+_TABLE_CLS = {"blocks": Block, "baffles": Baffle, "probes": Probe, "gauges": Gauge}
+
+
+@dataclass(frozen=True)
+class Config:
+    """A validated experiment. Lengths in metres, times in seconds (see :func:`schema_markdown`)."""
+
+    dim: int = 2
+    l0: float = 0.01
+    tank: Any = field(default_factory=Tank)
+    fluid: Any = field(default_factory=Fluid)
+    solver: Any = field(default_factory=Solver)
+    probe: Any = field(default_factory=ProbeOptions)
+    motion: Any = field(default_factory=Motion)
+    run: Any = field(default_factory=Run)
+    blocks: tuple = ()
+    baffles: tuple = ()
+    probes: tuple = ()
+    gauges: tuple = ()
+
+    def with_overrides(self, overrides: dict[str, Any]) -> "Config":
+        """Return the config with dotted-path overrides applied and re-validated."""
+        return from_dict(_set_all(to_dict(self), overrides))
+
+
+# --------------------------------------------------------------------------- value checks
+def _describe(f: F) -> str:
+    if f.choices is not None:
+        return "must be one of " + ", ".join(repr(c) for c in f.choices)
+    if f.kind == "bool":
+        return "must be true or false"
+    if f.kind == "str":
+        return "must be a non-empty string"
+    if f.kind == "vec":
+        return f"must be a list of {' or '.join(map(str, f.length))} numbers"
+    if f.kind == "range":
+        return "must be a list [start, end] of two numbers with start < end"
+    what = "an integer" if f.kind == "int" else "a number"
+    parts = []
+    if f.lo is not None:
+        parts.append(f"{'>' if f.lo_open else '>='} {f.lo:g}")
+    if f.hi is not None:
+        parts.append(f"<= {f.hi:g}")
+    return f"must be {what}" + (" " + " and ".join(parts) if parts else "")
+
+
+def _is_num(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check(key: str, f: F, v: Any) -> Any:
+    bad = ConfigError(key, v, _describe(f))
+    if v is None:
+        raise ConfigError(key, v, "is required: " + _describe(f)[5:])
+    if f.kind == "bool":
+        if not isinstance(v, bool):
+            raise bad
+        return v
+    if f.kind == "str":
+        if not isinstance(v, str) or not v or (f.choices and v not in f.choices):
+            raise bad
+        return v
+    if f.kind in ("int", "float"):
+        if not _is_num(v) or (f.kind == "int" and not (isinstance(v, int) or float(v).is_integer())):
+            raise bad
+        v = int(v) if f.kind == "int" else float(v)
+        if f.choices is not None and v not in f.choices:
+            raise bad
+        if f.lo is not None and (v < f.lo or (f.lo_open and v == f.lo)):
+            raise bad
+        if f.hi is not None and v > f.hi:
+            raise bad
+        return v
+    if f.kind == "vec":
+        if not isinstance(v, (list, tuple)) or len(v) not in f.length or not all(_is_num(x) for x in v):
+            raise bad
+        return tuple(float(x) for x in v)
+    if f.kind == "range":
+        if not isinstance(v, (list, tuple)) or len(v) != 2 or not all(_is_num(x) for x in v) or not v[0] < v[1]:
+            raise bad
+        return (float(v[0]), float(v[1]))
+    raise AssertionError(f.kind)
+
+
+def _unknown(key: str, name: str, valid) -> ConfigError:
+    close = difflib.get_close_matches(name, list(valid), n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return ConfigError(key, name, "unknown key" + hint + "; allowed: " + ", ".join(sorted(valid)))
+
+
+def _build_section(prefix: str, spec: dict[str, F], cls, raw: Any, required_default_none: bool):
+    if not isinstance(raw, dict):
+        raise ConfigError(prefix, raw, "must be a table")
+    for k in raw:
+        if k not in spec:
+            raise _unknown(f"{prefix}.{k}", k, spec)
+    vals = {}
+    for k, f in spec.items():
+        v = raw.get(k, f.default)
+        if v is None and not required_default_none:
+            vals[k] = None
+            continue
+        vals[k] = _check(f"{prefix}.{k}", f, v)
+    return cls(**vals)
+
+
+def from_dict(d: dict) -> Config:
+    """Validate a nested dict (as read from TOML) into a :class:`Config`."""
+    if not isinstance(d, dict):
+        raise ConfigError("<root>", d, "must be a table")
+    top = SECTIONS[""]
+    valid = set(top) | set(_SECTION_CLS) | set(_TABLE_CLS)
+    for k in d:
+        if k not in valid:
+            raise _unknown(k, k, valid)
+    kw: dict[str, Any] = {k: _check(k, f, d.get(k, f.default)) for k, f in top.items()}
+    for name, cls in _SECTION_CLS.items():
+        kw[name] = _build_section(name, SECTIONS[name], cls, d.get(name, {}), True)
+    for name, cls in _TABLE_CLS.items():
+        raw = d.get(name, [])
+        if not isinstance(raw, list) or not all(isinstance(t, dict) for t in raw):
+            raise ConfigError(name, raw, f"must be an array of tables ([[{name}]])")
+        items = []
+        for i, t in enumerate(raw):
+            spec = TABLES[name]
+            for k in t:
+                if k not in spec:
+                    raise _unknown(f"{name}.{i}.{k}", k, spec)
+            vals = {}
+            for k, f in spec.items():
+                v = t.get(k, f.default)
+                vals[k] = _check(f"{name}.{i}.{k}", f, v)
+            items.append(cls(**vals))
+        kw[name] = tuple(items)
+    cfg = Config(**kw)
+    _check_consistency(cfg)
+    return cfg
+
+
+def _check_consistency(c: Config) -> None:
+    """Cross-field checks: geometry inside the tank, probes on walls, resolution, time step."""
+    t, l0, D = c.tank, c.l0, c.dim
+    if t.fill_depth > t.height:
+        raise ConfigError("tank.fill_depth", t.fill_depth, f"must be <= tank.height = {t.height:g}")
+    dims = {"length": t.length, "height": t.height} | ({"width": t.width} if D == 3 else {})
+    for k, v in dims.items():
+        if v < 4 * l0:
+            raise ConfigError(f"tank.{k}", v, f"must be at least 4 * l0 = {4 * l0:g} (l0 too coarse for the tank)")
+        if v / l0 > 5000:
+            raise ConfigError("l0", l0, f"gives {v / l0:.0f} particles along tank.{k}; allowed at most 5000")
+    if t.fill_depth == 0 and not c.blocks:
+        raise ConfigError("tank.fill_depth", 0.0, "is 0 and no [[blocks]] are given: the scene would hold no fluid")
+    s = c.solver
+    if s.re_lap < s.re_nd:
+        raise ConfigError("solver.re_lap", s.re_lap, f"must be >= solver.re_nd = {s.re_nd:g}")
+    g = c.fluid.gravity
+    if g > 0:
+        # expected speed: free fall over the tank height (dam break / sloshing bound)
+        v = math.sqrt(2 * g * t.height)
+        bound = 1.0 * l0 / v
+        if s.dt > bound:
+            raise ConfigError("solver.dt", s.dt, f"must be <= l0 / sqrt(2 g H) = {bound:.3g} s (CFL 1 at the free-fall speed over the tank height)")
+    if c.run.output_interval < s.dt:
+        raise ConfigError("run.output_interval", c.run.output_interval, f"must be >= solver.dt = {s.dt:g}")
+    ext = [t.length] + ([t.width] if D == 3 else []) + [t.height]
+    inside = "must lie inside the tank: " + " x ".join(f"[0, {e:g}]" for e in ext)
+    for i, b in enumerate(c.blocks):
+        for k in ("lower", "upper"):
+            v = getattr(b, k)
+            if len(v) != D:
+                raise ConfigError(f"blocks.{i}.{k}", list(v), f"must have {D} coordinates in {D}-D")
+            if any(p < -1e-12 or p > e + 1e-12 for p, e in zip(v, ext)):
+                raise ConfigError(f"blocks.{i}.{k}", list(v), inside)
+        if any(u - lo_ < l0 for lo_, u in zip(b.lower, b.upper)):
+            raise ConfigError(f"blocks.{i}.upper", list(b.upper), f"must exceed blocks.{i}.lower by at least l0 = {l0:g} on every axis")
+    for i, b in enumerate(c.baffles):
+        if b.x_start + b.length > t.length + 1e-12:
+            raise ConfigError(f"baffles.{i}.length", b.length, f"x_start + length must be <= tank.length = {t.length:g}")
+        if b.thickness > b.length:
+            raise ConfigError(f"baffles.{i}.thickness", b.thickness, f"must be <= the plate length {b.length:g}")
+        if b.thickness < 0.5 * l0:
+            raise ConfigError(f"baffles.{i}.thickness", b.thickness, f"must be >= l0 / 2 = {l0 / 2:g} (one particle layer)")
+        if b.height - b.thickness / 2 < l0 or b.height + b.thickness / 2 > t.height - l0:
+            raise ConfigError(f"baffles.{i}.height", b.height,
+                              f"plate must clear the bottom and top by l0: {l0 + b.thickness / 2:g} <= height <= {t.height - l0 - b.thickness / 2:g}")
+    names = set()
+    for kind, items in (("probes", c.probes), ("gauges", c.gauges)):
+        for i, p in enumerate(items):
+            if p.name in names or p.name in ("time", "front_x"):
+                raise ConfigError(f"{kind}.{i}.name", p.name, "must be unique and not 'time' or 'front_x'")
+            names.add(p.name)
+    for i, p in enumerate(c.probes):
+        _check_probe(c, i, p.position)
+    for i, g_ in enumerate(c.gauges):
+        if g_.x > t.length:
+            raise ConfigError(f"gauges.{i}.x", g_.x, f"must be <= tank.length = {t.length:g}")
+
+
+def _check_probe(c: Config, i: int, pos) -> None:
+    t, D = c.tank, c.dim
+    key = f"probes.{i}.position"
+    if len(pos) != D:
+        raise ConfigError(key, list(pos), f"must have {D} coordinates in {D}-D")
+    ext = [t.length] + ([t.width] if D == 3 else []) + [t.height]
+    tol = 1e-9
+    if any(p < -tol or p > e + tol for p, e in zip(pos, ext)):
+        raise ConfigError(key, list(pos), "must lie inside the tank: " + " x ".join(f"[0, {e:g}]" for e in ext))
+    on_wall = any(abs(p) < tol or abs(p - e) < tol for p, e in zip(pos, ext))
+    if not on_wall:
+        raise ConfigError(key, list(pos), "must lie on a wall face (one coordinate 0 or the tank's extent)")
+
+
+# --------------------------------------------------------------------------- loading
+def loads(text: str, overrides: dict[str, Any] | None = None, source: str = "<string>") -> Config:
+    """Parse TOML text, apply dotted overrides, validate."""
+    try:
+        d = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(source, "<file>", f"is not valid TOML: {e}") from None
+    return from_dict(_set_all(d, overrides or {}))
+
+
+def load(path: str, overrides: dict[str, Any] | None = None) -> Config:
+    """Read and validate a TOML config file."""
+    try:
+        with open(path, "rb") as fh:
+            text = fh.read().decode("utf-8")
+    except OSError as e:
+        raise ConfigError("CONFIG", str(path), f"cannot be read: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise ConfigError("CONFIG", str(path), "must be UTF-8 text") from None
+    return loads(text, overrides, source=str(path))
+
+
+def parse_override(item: str) -> tuple[str, Any]:
+    """``'solver.dt=1e-4'`` -> ``('solver.dt', 0.0001)``; VALUE is a TOML value (bare words are strings)."""
+    if "=" not in item:
+        raise ConfigError("--set", item, "must be KEY=VALUE with KEY a dotted path and VALUE a TOML value")
+    key, text = item.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise ConfigError("--set", item, "must be KEY=VALUE with a non-empty KEY")
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()  # bare word: a string, e.g. --set solver.precision=float32
+    return key, value
+
+
+def _set_all(d: dict, overrides: dict[str, Any]) -> dict:
+    import copy
+
+    d = copy.deepcopy(d)
+    for key, value in overrides.items():
+        _set(d, key, value)
+    return d
+
+
+def _set(d: dict, key: str, value: Any) -> None:
+    parts = key.split(".")
+    cur: Any = d
+    path = []
+    for n, p in enumerate(parts[:-1]):
+        path.append(p)
+        here = ".".join(path)
+        if isinstance(cur, list):
+            if not p.isdigit() or int(p) > len(cur):
+                raise ConfigError(here, p, f"index must be an integer 0..{len(cur)} (len(list) appends a new entry)")
+            if int(p) == len(cur):
+                cur.append({})
+            cur = cur[int(p)]
+            continue
+        if not isinstance(cur, dict):
+            raise ConfigError(here, p, "has no sub-keys")
+        if p not in cur:
+            if n == 0 and p in _TABLE_CLS:
+                cur[p] = []
+            elif n == 0 and p in _SECTION_CLS:
+                cur[p] = {}
+            else:
+                valid = (set(SECTIONS[""]) | set(_SECTION_CLS) | set(_TABLE_CLS)) if n == 0 else set()
+                raise _unknown(here, p, valid or {"<existing keys>"})
+        cur = cur[p]
+    last = parts[-1]
+    if isinstance(cur, list):
+        raise ConfigError(key, value, "is a list of tables: set one field, e.g. " + key + ".0.<field>")
+    if not isinstance(cur, dict):
+        raise ConfigError(key, value, "has no sub-keys")
+    cur[last] = value
+
+
+def to_dict(c: Config) -> dict:
+    """A plain nested dict (TOML-able) of every resolved field."""
+    out: dict[str, Any] = {"dim": c.dim, "l0": c.l0}
+    for name in _SECTION_CLS:
+        sec = getattr(c, name)
+        out[name] = {f.name: getattr(sec, f.name) for f in fields(sec)}
+    for name in _TABLE_CLS:
+        out[name] = [{f.name: (list(v) if isinstance(v, tuple) else v) for f in fields(t)
+                      if (v := getattr(t, f.name)) is not None} for t in getattr(c, name)]
+    return out
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(type(v))
+
+
+def to_toml(c: Config) -> str:
+    """The resolved config as TOML text; ``loads(to_toml(c)) == c``."""
+    d = to_dict(c)
+    lines = ["# resolved mpsjax config (every field, defaults filled in)",
+             f"dim = {d['dim']}", f"l0 = {_toml_value(d['l0'])}", ""]
+    for name in _SECTION_CLS:
+        lines.append(f"[{name}]")
+        lines += [f"{k} = {_toml_value(v)}" for k, v in d[name].items()]
+        lines.append("")
+    for name in _TABLE_CLS:
+        for t in d[name]:
+            lines.append(f"[[{name}]]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in t.items()]
+            lines.append("")
+    return "\n".join(lines)
+
+
+def schema_markdown() -> str:
+    """The schema as a Markdown table (key, default, allowed, meaning)."""
+    rows = ["| key | default | allowed | meaning |", "| --- | --- | --- | --- |"]
+    for sec, spec in list(SECTIONS.items()) + [(f"{k}.N", v) for k, v in TABLES.items()]:
+        for k, f in spec.items():
+            key = f"{sec}.{k}" if sec else k
+            rows.append(f"| `{key}` | {'required' if f.default is None else _toml_value(f.default)} | "
+                        f"{_describe(f).removeprefix('must be ')} | {f.doc} |")
+    return "\n".join(rows)

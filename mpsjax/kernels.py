@@ -1,0 +1,72 @@
+"""The MPS weight function and the reference constants of a perfect lattice.
+
+W(r) = re / (0.85 r + 0.15 re) - 1 for 0 <= r < re, else 0 (Zhang & Wan; finite at r = 0,
+W(0) = 17/3).  Reference constants come from a square (2-D) or cubic (3-D) lattice of spacing
+l0 with full support, never from the scene (METHOD.md, "Kernel").
+"""
+from __future__ import annotations
+
+import itertools
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+
+def weight(r, re):
+    """Kernel weight. r: distances, m (any shape); re: radius, m. Returns same shape, unitless."""
+    return jnp.where(r < re, re / (0.85 * r + 0.15 * re) - 1.0, 0.0)
+
+
+def weight_np(r, re):
+    """NumPy twin of :func:`weight` for host-side set-up."""
+    r = np.asarray(r, dtype=float)
+    return np.where(r < re, re / (0.85 * r + 0.15 * re) - 1.0, 0.0)
+
+
+class Reference(NamedTuple):
+    """Reference constants (python floats, so they are static).
+
+    n0_nd: number density at re_nd; n0_lap: number density at re_lap; lam: lambda of re_lap, m^2;
+    f0: |F| of a particle on the flat free surface of a half-space lattice (re_nd), unitless;
+    lap_coef: 2D / (n0_lap * lam), 1/m^2.
+    """
+
+    n0_nd: float
+    n0_lap: float
+    lam: float
+    f0: float
+    lap_coef: float
+
+
+def _offsets(dim: int, reach: int) -> np.ndarray:
+    """Integer lattice offsets in [-reach, reach]^dim except the origin, (M, dim)."""
+    rng = range(-reach, reach + 1)
+    pts = np.array([p for p in itertools.product(rng, repeat=dim) if any(p)], dtype=float)
+    return pts
+
+
+def reference(dim: int, l0: float, re_nd: float, re_lap: float) -> Reference:
+    """Constants for radii re_nd, re_lap given in units of l0 (e.g. 2.1, 4.0)."""
+    reach = int(np.ceil(max(re_nd, re_lap))) + 1
+    off = _offsets(dim, reach) * l0
+    r = np.linalg.norm(off, axis=1)
+    w_nd = weight_np(r, re_nd * l0)
+    w_lap = weight_np(r, re_lap * l0)
+    n0_nd = float(w_nd.sum())
+    n0_lap = float(w_lap.sum())
+    lam = float((w_lap * r**2).sum() / w_lap.sum())
+    # half space: neighbours with vertical offset <= 0 (the flat free surface of the lattice)
+    half = off[:, -1] <= 0
+    f = (dim / n0_nd) * ((-off[half]) / r[half, None] * w_nd[half, None]).sum(axis=0)
+    f0 = float(np.linalg.norm(f))
+    return Reference(n0_nd, n0_lap, lam, f0, 2.0 * dim / (n0_lap * lam))
+
+
+def layers_needed(re: float) -> int:
+    """Solid layers a radius re (in l0) reaches past a wall face from the first fluid row.
+
+    Fluid rows sit at (k + 1/2) l0 from the face and solid layer k at -(k - 1/2) l0, so the first
+    fluid row sees layer k at distance k l0: the layers with k < re.
+    """
+    return int(np.ceil(re - 1e-9)) - 1

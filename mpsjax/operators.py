@@ -1,0 +1,122 @@
+"""MPS particle-interaction models (METHOD.md, "Operators") over a padded neighbour table.
+
+All functions are pure and jit/vmap-able.  ``Pairs`` holds the pair geometry of one neighbour
+table at one set of positions; every operator reads from it, so distances and weights are
+computed once per step.  Neighbour index N (the sentinel) marks an empty slot.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from .kernels import weight
+
+
+def gather(x, j):
+    """x[j] with the sentinel index N (== len(x)) reading 0. x: (N, ...); j: (N, K) int."""
+    return x.at[j].get(mode="fill", fill_value=0)
+
+
+class Pairs(NamedTuple):
+    """Pair geometry. j: (N, K) neighbour index; valid: (N, K) bool; rij: (N, K, D) r_j - r_i, m;
+    r2: (N, K) |r_ij|^2, m^2; w_nd, w_lap: (N, K) kernel weights at re_nd and re_lap (0 where invalid)."""
+
+    j: jnp.ndarray
+    valid: jnp.ndarray
+    rij: jnp.ndarray
+    r2: jnp.ndarray
+    w_nd: jnp.ndarray
+    w_lap: jnp.ndarray
+
+
+def pairs(pos, idx, re_nd, re_lap) -> Pairs:
+    """Pair geometry of positions pos (N, D), m, over the neighbour table idx (N, K); radii in m."""
+    n = pos.shape[0]
+    valid = idx < n
+    rij = gather(pos, idx) - pos[:, None, :]
+    r2 = jnp.sum(rij * rij, axis=-1)
+    r2 = jnp.where(valid, r2, jnp.asarray(1.0, pos.dtype) * (re_lap * 10) ** 2)
+    r = jnp.sqrt(r2)
+    w_nd = jnp.where(valid, weight(r, re_nd), 0.0).astype(pos.dtype)
+    w_lap = jnp.where(valid, weight(r, re_lap), 0.0).astype(pos.dtype)
+    return Pairs(idx, valid, rij, r2, w_nd, w_lap)
+
+
+def number_density(pr: Pairs, mask_j=None):
+    """n_i = sum_j W(r_ij, re_nd) over neighbours (optionally only where mask_j (N, K)). (N,)."""
+    w = pr.w_nd if mask_j is None else pr.w_nd * mask_j
+    return jnp.sum(w, axis=1)
+
+
+def surface_vector(pr: Pairs, dim: int, n0: float):
+    """F_i = (D / n0) sum_j (r_i - r_j) / r_ij W(r_ij, re_nd). (N, D), unitless."""
+    inv_r = 1.0 / jnp.sqrt(pr.r2)
+    return -(dim / n0) * jnp.sum(pr.rij * (pr.w_nd * inv_r)[..., None], axis=1)
+
+
+def divergence(pr: Pairs, u, dim: int, n0: float):
+    """<div u>_i = (D / n0) sum_j (u_j - u_i) . r_ij / r_ij^2 W. u: (N, D), m/s. Returns (N,), 1/s."""
+    du = gather(u, pr.j) - u[:, None, :]
+    return (dim / n0) * jnp.sum(jnp.sum(du * pr.rij, -1) / pr.r2 * pr.w_nd, axis=1)
+
+
+def laplacian(pr: Pairs, phi, coef: float, mask_j=None):
+    """<lap phi>_i = 2D / (n0 lambda) sum_j (phi_j - phi_i) W(r_ij, re_lap); coef = 2D/(n0 lambda), 1/m^2.
+
+    phi: (N,) or (N, D); mask_j: (N, K) which neighbours take part (default all).
+    """
+    w = pr.w_lap if mask_j is None else pr.w_lap * mask_j
+    d = gather(phi, pr.j) - phi[:, None, ...]
+    if phi.ndim == 2:
+        w = w[..., None]
+    return coef * jnp.sum(w * d, axis=1)
+
+
+def correction_matrix(pr: Pairs, mask_j, dim: int, n0: float, det_min: float):
+    """Corrective matrix C_i = [ (1/n0) sum_j W r_ij (x) r_ij / r_ij^2 ]^-1 over neighbours in mask_j.
+
+    Makes the gradient of a linear field exact for any neighbourhood (Khayyer & Gotoh 2011).
+    Where det(D M_i) <= det_min (a particle with too few or collinear neighbours) it falls back to
+    D * I, the uncorrected operator. Returns (N, D, D), unitless.
+    """
+    w = (pr.w_nd * mask_j / pr.r2)[..., None, None]
+    m = jnp.sum(w * pr.rij[..., :, None] * pr.rij[..., None, :], axis=1) / n0
+    eye = jnp.eye(dim, dtype=m.dtype)
+    det = jnp.linalg.det(dim * m)
+    ok = det > det_min
+    safe = jnp.where(ok[:, None, None], m, eye / dim)
+    return jnp.where(ok[:, None, None], jnp.linalg.inv(safe), dim * eye)
+
+
+def pressure_gradient(pr: Pairs, p, mask_j, dim: int, n0: float, form: str, cmat=None, surface_j=None):
+    """<grad P>_i over neighbours in mask_j (N, K). p: (N,), Pa. Returns (N, D), Pa/m.
+
+    form: 'sum' -> (P_j + P_i); 'diff' -> (P_j - P_i); 'min' -> (P_j - Phat_i), Phat_i the minimum of
+    P over i and its masked neighbours (Koshizuka); 'cmps' -> (P_i + P_j) - (Phat_i + Phat_j)
+    (Khayyer & Gotoh 2008: antisymmetric, repulsion scaled by the local excess over the minimum);
+    'diff_rs' -> (P_j - P_i), but the repulsive (P_j + P_i) towards free-surface neighbours
+    (surface_j (N, K) bool): the diff form alone lets a particle below the surface accelerate into
+    the P = 0 surface row (negative stiffness), the repulsive pair term restores it.  cmat: (N, D, D) corrective matrix, or None for
+    the plain D / n0 operator.
+    """
+    pj = gather(p, pr.j)
+    if form == "sum":
+        pair = pj + p[:, None]
+    elif form == "diff":
+        pair = pj - p[:, None]
+    elif form == "diff_rs":
+        pair = jnp.where(surface_j, pj + p[:, None], pj - p[:, None])
+    elif form in ("min", "cmps"):
+        big = jnp.asarray(jnp.finfo(p.dtype).max, p.dtype)
+        phat = jnp.minimum(p, jnp.min(jnp.where(mask_j * (pr.w_nd > 0), pj, big), axis=1))
+        if form == "min":
+            pair = pj - phat[:, None]
+        else:
+            pair = (pj + p[:, None]) - (gather(phat, pr.j) + phat[:, None])
+    else:
+        raise ValueError(f"unknown gradient form {form!r}")
+    v = jnp.sum((pair * pr.w_nd * mask_j / pr.r2)[..., None] * pr.rij, axis=1)
+    if cmat is None:
+        return (dim / n0) * v
+    return jnp.einsum("nab,nb->na", cmat, v) / n0

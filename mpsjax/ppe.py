@@ -1,0 +1,103 @@
+"""The pressure Poisson equation: matrix-free operator, Jacobi preconditioner, PCG.
+
+Written as A P = b over all N particles: rows of the unknowns (fluid and wall particles that are
+not on the free surface) hold
+
+    (A P)_i = c sum_j W_ij m_j (P_i - u_j P_j) + (rho alpha / dt^2) P_i,   c = 2D / (n0 lambda),
+
+with m_j = 1 for fluid and wall neighbours (Dirichlet surface ones included, P = 0) and u_j = 1
+for unknown neighbours; every other row is the identity with b_i = 0, so P_i = 0.  A is
+symmetric (W_ij = W_ji) and positive definite once every connected group of unknowns touches a
+Dirichlet particle (or alpha > 0).
+
+The solve runs inside ``lax.custom_linear_solve(symmetric=True)``, so derivatives with respect
+to b and to anything the operator closes over (positions, through W) come from solving the
+adjoint system, not from unrolling CG.  ``jax.scipy.sparse.linalg.cg`` reports neither the
+iteration count nor the residual, which every solve here must report, so the PCG loop is ours.
+"""
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from .operators import Pairs, gather
+
+
+class SolveInfo(NamedTuple):
+    """iterations: () int32; residual: () float, final ||b - A x|| / ||b|| (0 when b = 0)."""
+
+    iterations: jnp.ndarray
+    residual: jnp.ndarray
+
+
+def make_operator(pr: Pairs, unknown, solid_or_fluid_j, coef: float, diag_extra):
+    """The matvec x -> A x and its diagonal.
+
+    pr: pair geometry; unknown: (N,) bool; solid_or_fluid_j: (N, K) float mask of neighbours that
+    enter the Laplacian (fluid and wall, not dummy); coef: 2D/(n0 lambda), 1/m^2;
+    diag_extra: () rho alpha / dt^2, 1/m^2 * (kg/m^3 / Pa) scaling. Returns (matvec, diag (N,)).
+    """
+    w = pr.w_lap * solid_or_fluid_j
+    unk_f = unknown.astype(w.dtype)
+    w_unk = w * gather(unk_f, pr.j)  # off-diagonal weights, only towards unknowns
+    diag = jnp.where(unknown, coef * jnp.sum(w, axis=1) + diag_extra, 1.0)
+
+    def matvec(x):
+        off = coef * jnp.sum(w_unk * gather(x, pr.j), axis=1)
+        return jnp.where(unknown, diag * x - off, x)
+
+    return matvec, diag
+
+
+def pcg(matvec: Callable, b, x0, diag, tol, maxiter: int):
+    """Jacobi-preconditioned conjugate gradients from x0 until ||r|| <= tol ||b||.
+
+    b, x0, diag: (N,). Returns (x, SolveInfo).
+    """
+    inv_d = 1.0 / diag
+    bnorm = jnp.sqrt(jnp.vdot(b, b))
+    thresh = (tol * bnorm) ** 2
+    r0 = b - matvec(x0)
+    z0 = inv_d * r0
+    rz0 = jnp.vdot(r0, z0)
+
+    def cond(c):
+        _, r, _, _, k = c
+        return (jnp.vdot(r, r) > thresh) & (k < maxiter)
+
+    def body(c):
+        x, r, p, rz, k = c
+        ap = matvec(p)
+        alpha = rz / jnp.vdot(p, ap)
+        x = x + alpha * p
+        r = r - alpha * ap
+        z = inv_d * r
+        rz_new = jnp.vdot(r, z)
+        p = z + (rz_new / rz) * p
+        return x, r, p, rz_new, k + 1
+
+    x, r, _, _, k = lax.while_loop(cond, body, (x0, r0, z0, rz0, jnp.int32(0)))
+    res = jnp.where(bnorm > 0, jnp.sqrt(jnp.vdot(r, r)) / jnp.where(bnorm > 0, bnorm, 1.0), 0.0)
+    return x, SolveInfo(k, res)
+
+
+def solve(matvec: Callable, b, x0, diag, tol, maxiter: int):
+    """Solve A x = b (A symmetric positive definite, given by matvec) differentiably.
+
+    x0 is a warm start (not differentiated). Returns (x (N,), SolveInfo).
+    """
+    x0 = lax.stop_gradient(x0)
+    diag = lax.stop_gradient(diag)
+
+    def _solve(mv, rhs):
+        return pcg(mv, rhs, x0, diag, tol, maxiter)
+
+    return lax.custom_linear_solve(matvec, b, _solve, symmetric=True, has_aux=True)
+
+
+def dense_matrix(matvec: Callable, n: int, dtype=jnp.float64):
+    """The matrix of a matvec, column by column (for tests on small scenes). (n, n)."""
+    return jax.vmap(matvec, out_axes=1)(jnp.eye(n, dtype=dtype))

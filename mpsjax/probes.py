@@ -1,0 +1,73 @@
+"""Observables recorded every step: wall pressure probes, the fluid front, water-level gauges,
+and the containment check.
+
+A probe is a point on a wall face, fixed in the tank frame.  It samples at a point moved
+``probe.offset`` l0 into the fluid along the wall's inward normal, and reads the kernel-weighted
+(W with radius ``probe.radius`` l0), normalised average of the pressures of the chosen particles
+(fluid, or fluid and wet wall particles) around that point.  With no such particle within the
+radius (a probe above the water) it reads 0.
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from .kernels import weight
+from .motion import to_tank_frame
+
+
+def sampling_points(cfg, extent: np.ndarray) -> np.ndarray:
+    """(P, D) sampling points, m, tank frame: each probe moved offset*l0 along its wall's inward normal."""
+    pts = []
+    for pr in cfg.probes:
+        q = np.array(pr.position, float)
+        n = np.zeros(cfg.dim)
+        # the wall the probe sits on: the face its coordinate touches (first match)
+        for a in range(cfg.dim):
+            if abs(q[a]) < 1e-9:
+                n[a] = 1.0
+                break
+            if abs(q[a] - extent[a]) < 1e-9:
+                n[a] = -1.0
+                break
+        pts.append(q + cfg.probe.offset * cfg.l0 * n)
+    return np.array(pts).reshape(len(pts), cfg.dim)
+
+
+def probe_pressures(r, p, consts, t, params, st, fluid, wet_wall):
+    """(P,) Pa: probe readings at time t. r: (N, D) m; p: (N,) Pa; fluid, wet_wall: (N,) bool."""
+    if consts.probe_q.shape[0] == 0:
+        return jnp.zeros(0, r.dtype)
+    rt = to_tank_frame(r, t, params)
+    sel = fluid if st.probe_particles == "fluid" else (fluid | wet_wall)
+    d = jnp.linalg.norm(rt[None, :, :] - consts.probe_q[:, None, :], axis=-1)  # (P, N)
+    w = weight(d, st.probe_radius) * sel[None, :]
+    ws = jnp.sum(w, axis=1)
+    return jnp.where(ws > 0, jnp.sum(w * p[None, :], axis=1) / jnp.where(ws > 0, ws, 1.0), 0.0)
+
+
+def front_position(r, fluid):
+    """() m: the largest x of any fluid particle (0 without fluid)."""
+    return jnp.max(jnp.where(fluid, r[:, 0], 0.0))
+
+
+def gauge_levels(r, consts, t, params, st, fluid):
+    """(G,) m: water level at each gauge x (tank frame): top of the highest fluid particle
+    within l0/2 of the gauge's vertical line, 0 where there is none."""
+    if consts.gauge_x.shape[0] == 0:
+        return jnp.zeros(0, r.dtype)
+    rt = to_tank_frame(r, t, params)
+    near = (jnp.abs(rt[None, :, 0] - consts.gauge_x[:, None]) <= 0.5 * st.l0) & fluid[None, :]
+    top = jnp.max(jnp.where(near, rt[None, :, -1], -jnp.inf), axis=1)
+    return jnp.where(jnp.isfinite(top), top + 0.5 * st.l0, 0.0)
+
+
+def outside_tank(r, t, params, st):
+    """(N,) bool: position beyond a wall face of the tank (tank frame; no lid: no top face)."""
+    rt = to_tank_frame(r, t, params)
+    ext = jnp.asarray(st.extent, r.dtype)
+    below = jnp.any(rt < 0.0, axis=1)
+    above = rt > ext
+    if not st.closed:
+        above = above.at[:, -1].set(False)
+    return below | jnp.any(above, axis=1)

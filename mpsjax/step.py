@@ -1,0 +1,268 @@
+"""One semi-implicit MPS time step (METHOD.md, "Time step") as a pure function.
+
+``make_step(static)`` returns ``step(state, params, consts) -> (state, Observables)``:
+
+1. explicit part: u* = u + dt (nu lap u + g), r* = r + dt u* (fluid only);
+2. solids at t + dt from their prescribed motion;
+3. neighbours at r*; optional collision model; n*, free surface, div u*;
+4. pressure equation (mixed source) by PCG; optional clamping of negative pressure;
+5. implicit part: u = u* - dt/rho grad P, r = r* + dt (u - u*).
+
+Static (hashable, a jit static argument) holds everything that changes shapes or control flow;
+Params (a pytree of scalars) everything that may be swept or differentiated.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from . import motion, neighbors, operators as ops, ppe, probes
+from .kernels import Reference
+from .scene import DUMMY, FLUID, INACTIVE, WALL
+
+
+class Static(NamedTuple):
+    """Hashable configuration of a compiled step. Lengths in m, times in s."""
+
+    dim: int
+    l0: float
+    dt: float
+    ref: Reference
+    re_nd: float
+    re_lap: float
+    spec: neighbors.NeighborSpec
+    dtype: str
+    gradient: str
+    gradient_correction: bool
+    wall_pressure: str
+    clamp_negative: bool
+    collision: bool
+    collision_distance: float
+    restitution: float
+    surface_threshold: float
+    surface_nd_beta: float
+    density_source: str
+    surface_fluid: str
+    surface_wall: str
+    cg_tol: float
+    cg_max_iter: int
+    extent: tuple
+    closed: bool
+    shifting: float
+    shifting_max: float
+    probe_radius: float
+    probe_particles: str
+    cfl_max: float
+
+
+class Params(NamedTuple):
+    """Traced physical numbers (scalars): density kg/m^3, viscosity m^2/s, gravity m/s^2,
+    gamma (source-term weight), compressibility Pa^-1, damping (fraction of fluid velocity
+    removed per step: 0 in a run, > 0 only in the relaxed start)."""
+
+    density: jnp.ndarray
+    viscosity: jnp.ndarray
+    gravity: jnp.ndarray
+    gamma: jnp.ndarray
+    compressibility: jnp.ndarray
+    damping: jnp.ndarray
+
+
+class Consts(NamedTuple):
+    """Per-scene constant arrays. kind, body: (N,) int32; rest: (N, D) body-frame positions, m;
+    probe_q: (P, D) probe sampling points (tank frame), m; gauge_x: (G,) gauge positions, m."""
+
+    kind: jnp.ndarray
+    body: jnp.ndarray
+    rest: jnp.ndarray
+    probe_q: jnp.ndarray
+    gauge_x: jnp.ndarray
+
+
+class State(NamedTuple):
+    """pos, vel: (N, D) m, m/s; p: (N,) Pa; t: () s; step: () int32; nbr: neighbour list at the
+    last r* (reused, with fresh distances, for the next step's viscous term)."""
+
+    pos: jnp.ndarray
+    vel: jnp.ndarray
+    p: jnp.ndarray
+    t: jnp.ndarray
+    step: jnp.ndarray
+    nbr: neighbors.NeighborList
+
+
+class Observables(NamedTuple):
+    """Per-step records: probes (P,) Pa; gauges (G,) m; front_x m; max_speed m/s; cfl; cg_iters;
+    cg_residual; n_surface; failure flags nan, escaped (count), overflow, cg_fail, cfl_fail; and
+    nbr_max, cell_max: the largest neighbour count and cell occupancy (to re-size on overflow)."""
+
+    probes: jnp.ndarray
+    gauges: jnp.ndarray
+    front_x: jnp.ndarray
+    max_speed: jnp.ndarray
+    cfl: jnp.ndarray
+    cg_iters: jnp.ndarray
+    cg_residual: jnp.ndarray
+    n_surface: jnp.ndarray
+    nan: jnp.ndarray
+    escaped: jnp.ndarray
+    overflow: jnp.ndarray
+    cg_fail: jnp.ndarray
+    cfl_fail: jnp.ndarray
+    nbr_max: jnp.ndarray
+    cell_max: jnp.ndarray
+
+
+def gravity_vector(dim: int, g, dtype):
+    """(D,) acceleration, m/s^2, pointing down the last axis."""
+    return jnp.zeros(dim, dtype).at[-1].set(-g)
+
+
+def collide(pr: ops.Pairs, u, r, fluid, solid_j, dist_min: float, restitution: float, dt: float):
+    """Collision model (Lee et al. 2011): fluid particle i and neighbour j closer than dist_min and
+    approaching exchange normal momentum with restitution e.  Fluid pairs have equal mass (each
+    takes half the impulse); solids are infinitely heavy.  u, r: (N, D). Returns (u, r)."""
+    dist = jnp.sqrt(pr.r2)
+    nhat = pr.rij / dist[..., None]
+    rel = ops.gather(u, pr.j) - u[:, None, :]
+    vn = -jnp.sum(rel * nhat, axis=-1)  # > 0: approaching
+    close = pr.valid & (dist < dist_min) & (vn > 0) & fluid[:, None]
+    share = jnp.where(solid_j, 1.0, 0.5)
+    du = -jnp.sum(((1.0 + restitution) * share * vn * close)[..., None] * nhat, axis=1)
+    return u + du, r + dt * du
+
+
+def shift(pr: ops.Pairs, fvec, surface, fluid, coef: float, max_shift: float, l0: float, dim: int, n0: float):
+    """Particle shifting: dr_i = -A l0^2 grad C_i, grad C_i = (D/n0) sum_j r_ij / r_ij^2 W (over all
+    neighbours, solids included), moving fluid particles down the concentration gradient without
+    changing their velocity.  Free-surface particles move only tangentially (normal from F).
+    Each shift is capped at max_shift (m). Returns (N, D) displacements, m."""
+    gc = (dim / n0) * jnp.sum((pr.w_nd / pr.r2)[..., None] * pr.rij, axis=1)
+    dr = -coef * l0**2 * gc
+    nrm = fvec / jnp.maximum(jnp.linalg.norm(fvec, axis=1, keepdims=True), 1e-30)
+    dr = jnp.where(surface[:, None], dr - jnp.sum(dr * nrm, 1, keepdims=True) * nrm, dr)
+    mag = jnp.linalg.norm(dr, axis=1, keepdims=True)
+    dr = dr * jnp.minimum(1.0, max_shift / jnp.maximum(mag, 1e-30))
+    return jnp.where(fluid[:, None], dr, 0.0)
+
+
+def free_surface(fvec, n_star, fluid, wall, st: Static):
+    """(N,) bool free-surface (Dirichlet, P = 0) flags from the surface vector F (N, D) and n* (N,).
+
+    |F| > threshold |F|0 is the vector test; n* < beta n0 the number-density test.  Fluid:
+    'F_and_nd' requires both (a particle with a nearly full support is never surface, which stops
+    the flicker of the row below the surface), 'F_or_nd' either, 'F' the vector test alone.
+    Walls: 'F_or_nd' catches dry wall particles at the contact line and in concave corners that
+    the vector test misses.  Particles with n* < 0.5 n0 (isolated, splashing) are always surface.
+    """
+    f_test = jnp.linalg.norm(fvec, axis=1) > st.surface_threshold * st.ref.f0
+    nd_test = n_star < st.surface_nd_beta * st.ref.n0_nd
+    rule_f = {"F": f_test, "F_and_nd": f_test & nd_test, "F_or_nd": f_test | nd_test}[st.surface_fluid]
+    rule_w = {"F": f_test, "F_or_nd": f_test | nd_test}[st.surface_wall]
+    isolated = n_star < 0.5 * st.ref.n0_nd
+    return jnp.where(fluid, rule_f, jnp.where(wall, rule_w, False)) | isolated
+
+
+def make_step(st: Static):
+    """Build the pure step function for static configuration ``st``."""
+    ref = st.ref
+    D = st.dim
+
+    def step(state: State, params: Params, consts: Consts):
+        dt = jnp.asarray(st.dt, state.pos.dtype)
+        kind = consts.kind
+        fluid, wall, dummy = kind == FLUID, kind == WALL, kind == DUMMY
+        solid = wall | dummy
+        active = kind != INACTIVE
+        rho, nu = params.density, params.viscosity
+        g = gravity_vector(D, params.gravity, state.pos.dtype)
+
+        # 1. explicit part (viscosity, gravity) at r^n, with last step's neighbour table
+        pr0 = ops.pairs(state.pos, state.nbr.idx, st.re_nd, st.re_lap)
+        lap_u = ops.laplacian(pr0, state.vel, ref.lap_coef)
+        u_star = jnp.where(fluid[:, None], state.vel + dt * (nu * lap_u + g), state.vel)
+        r_star = jnp.where(fluid[:, None], state.pos + dt * u_star, state.pos)
+
+        # 2. solids follow their prescribed motion at t + dt
+        t1 = state.t + dt
+        s_pos, s_vel = motion.solid_state(consts.rest, t1, params)
+        r_star = jnp.where(solid[:, None], s_pos, r_star)
+        u_star = jnp.where(solid[:, None], s_vel, u_star)
+
+        # 3. neighbours, collisions, number density, surface, divergence at r*
+        nbr = neighbors.build(st.spec, r_star, active)
+        pr = ops.pairs(r_star, nbr.idx, st.re_nd, st.re_lap)
+        kind_j = ops.gather(kind, nbr.idx)  # sentinel reads 0 but its weights are 0
+        fluid_j, wall_j = (kind_j == FLUID) & pr.valid, (kind_j == WALL) & pr.valid
+        solid_j = ((kind_j == WALL) | (kind_j == DUMMY)) & pr.valid
+        if st.collision:
+            u_star, r_star = collide(pr, u_star, r_star, fluid, solid_j, st.collision_distance, st.restitution, dt)
+            pr = ops.pairs(r_star, nbr.idx, st.re_nd, st.re_lap)
+        n_star = ops.number_density(pr)
+        fvec = ops.surface_vector(pr, D, ref.n0_nd)
+        surface = free_surface(fvec, n_star, fluid, wall, st)
+        unknown = (fluid | wall) & ~surface
+        div = ops.divergence(pr, u_star, D, ref.n0_nd)
+
+        # 4. pressure equation, mixed source term
+        gamma = params.gamma
+        dn = n_star - ref.n0_nd
+        if st.density_source == "compression":
+            dn = jnp.maximum(dn, 0.0)
+        elif st.density_source == "interior":
+            near_surface = jnp.any(ops.gather(surface, nbr.idx) & (pr.w_nd > 0), axis=1) | surface
+            dn = jnp.where(near_surface, jnp.maximum(dn, 0.0), dn)
+        src = (1.0 - gamma) * rho / dt * div - gamma * rho / dt**2 * dn / ref.n0_nd
+        b = jnp.where(unknown, -src, 0.0)
+        fw_j = (fluid_j | wall_j).astype(state.pos.dtype)
+        matvec, diag = ppe.make_operator(pr, unknown, fw_j, ref.lap_coef, rho * params.compressibility / dt**2)
+        x0 = jnp.where(unknown, state.p, 0.0)
+        p, info = ppe.solve(matvec, b, x0, diag, st.cg_tol, st.cg_max_iter)
+        p = jnp.where(unknown, p, 0.0)
+        if st.clamp_negative:
+            p = jnp.maximum(p, 0.0)
+
+        # 5. pressure gradient and implicit correction
+        if st.wall_pressure == "excluded":
+            gmask = fluid_j
+            p_g = p
+        else:
+            gmask = fluid_j | wall_j
+            p_g = jnp.where(wall & (st.wall_pressure == "zero"), 0.0, p)
+        gmask = gmask.astype(state.pos.dtype)
+        cmat = None
+        if st.gradient_correction:
+            cmat = ops.correction_matrix(pr, gmask, D, ref.n0_nd, 0.05 if D == 2 else 0.01)
+        surface_j = ops.gather(surface, nbr.idx) & pr.valid
+        grad = ops.pressure_gradient(pr, p_g, gmask, D, ref.n0_nd, st.gradient, cmat, surface_j)
+        u_new = jnp.where(fluid[:, None], u_star - dt / rho * grad, u_star)
+        r_new = jnp.where(fluid[:, None], r_star + dt * (u_new - u_star), r_star)
+        u_new = jnp.where(fluid[:, None], (1.0 - params.damping) * u_new, u_new)
+        if st.shifting > 0:
+            r_new = r_new + shift(pr, fvec, surface, fluid, st.shifting, st.shifting_max, st.l0, D, ref.n0_nd)
+
+        # observables and checks
+        speed = jnp.where(fluid, jnp.linalg.norm(u_new, axis=1), 0.0)
+        max_speed = jnp.max(speed)
+        cfl = max_speed * dt / st.l0
+        obs_p = probes.probe_pressures(r_new, p, consts, t1, params, st, fluid, wall & unknown)
+        gauges = probes.gauge_levels(r_new, consts, t1, params, st, fluid)
+        front = probes.front_position(r_new, fluid)
+        escaped = jnp.sum(probes.outside_tank(r_new, t1, params, st) & fluid).astype(jnp.int32)
+        nan = ~(jnp.all(jnp.isfinite(r_new)) & jnp.all(jnp.isfinite(p)))
+        cg_fail = (info.iterations >= st.cg_max_iter) & (info.residual > st.cg_tol)
+        obs = Observables(obs_p, gauges, front, max_speed, cfl, info.iterations, info.residual,
+                          jnp.sum(surface & fluid).astype(jnp.int32), nan, escaped, nbr.overflow, cg_fail,
+                          cfl > st.cfl_max, jnp.max(nbr.count), nbr.max_cell)
+        new = State(r_new, u_new, p, t1, state.step + 1, nbr)
+        return new, obs
+
+    return step
+
+
+def failed(obs: Observables):
+    """() bool: any failure flag in one step's observables."""
+    return obs.nan | (obs.escaped > 0) | obs.overflow | obs.cg_fail | obs.cfl_fail

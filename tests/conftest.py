@@ -1,0 +1,26 @@
+"""Test set-up: float64 available, JAX's persistent compilation cache on (compile once per shape
+across test runs), and the shared reference data folder."""
+import os
+import pathlib
+
+import jax
+import pytest
+
+jax.config.update("jax_enable_x64", True)
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SHARED_DATA = ROOT.parent / "shared" / "data"
+
+
+def pytest_configure(config):
+    from mpsjax.simulate import enable_compilation_cache
+
+    enable_compilation_cache(os.environ.get("MPSJAX_CACHE") or str(ROOT / ".cache" / "jax"))
+    config.addinivalue_line("markers", "slow: longer validations (3-D); run with -m slow")
+
+
+@pytest.fixture(scope="session")
+def shared_data():
+    if not SHARED_DATA.is_dir():
+        pytest.skip(f"reference data folder {SHARED_DATA} not found")
+    return SHARED_DATA

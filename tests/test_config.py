@@ -1,0 +1,137 @@
+"""Config schema: defaults, overrides, round trip, and bad input (exit code 2, key named)."""
+import subprocess
+import sys
+
+import pytest
+
+from mpsjax import cli, config
+
+GOOD = """
+dim = 2
+l0 = 0.02
+[tank]
+length = 0.92
+height = 0.62
+fill_depth = 0.31
+[[probes]]
+name = "P1"
+position = [0.0, 0.06]
+"""
+
+# (description, extra TOML or overrides, key expected in the message)
+BAD = [
+    ("unknown top-level key", "resolution = 3\n", "resolution"),
+    ("unknown solver key (typo)", "[solver]\ncg_tol_ = 1e-8\n", "solver.cg_tol_"),
+    ("dim not 2 or 3", {"dim": 4}, "dim"),
+    ("negative l0", {"l0": -0.01}, "l0"),
+    ("l0 as string", {"l0": "fine"}, "l0"),
+    ("tank length zero", {"tank.length": 0.0}, "tank.length"),
+    ("fill deeper than tank", {"tank.fill_depth": 0.7}, "tank.fill_depth"),
+    ("dt above CFL bound", {"solver.dt": 0.05}, "solver.dt"),
+    ("gamma above 1", {"solver.gamma": 1.5}, "solver.gamma"),
+    ("bad precision", {"solver.precision": "float16"}, "solver.precision"),
+    ("bad gradient form", {"solver.gradient": "upwind"}, "solver.gradient"),
+    ("probe not on a wall", {"probes.0.position": [0.3, 0.06]}, "probes.0.position"),
+    ("probe outside tank", {"probes.0.position": [0.0, 0.9]}, "probes.0.position"),
+    ("probe wrong dimension", {"probes.0.position": [0.0, 0.1, 0.06]}, "probes.0.position"),
+    ("baffle outside tank", {"baffles.0.height": 0.1, "baffles.0.length": 1.5}, "baffles.0.length"),
+    ("baffle thicker than long", {"baffles.0.height": 0.1, "baffles.0.length": 0.01, "baffles.0.thickness": 0.05}, "baffles.0.thickness"),
+    ("baffle without height", {"baffles.0.length": 0.3}, "baffles.0.height"),
+    ("l0 too coarse for tank", {"l0": 0.5}, "tank."),
+    ("end_time negative", {"run.end_time": -1.0}, "run.end_time"),
+    ("bool given as number", {"solver.collision": 1}, "solver.collision"),
+    ("cg_max_iter fractional", {"solver.cg_max_iter": 10.5}, "solver.cg_max_iter"),
+    ("duplicate probe name", {"probes.1.name": "P1", "probes.1.position": [0.0, 0.2]}, "probes.1.name"),
+    ("list index out of range", {"probes.5.name": "X"}, "probes.5"),
+    ("motion kind unknown", {"motion.kind": "wobble"}, "motion.kind"),
+]
+
+
+def test_defaults_and_round_trip():
+    """A minimal file gets every default, and to_toml -> loads reproduces the same Config."""
+    c = config.loads(GOOD)
+    assert c.solver.gamma == 0.01 and c.solver.dt == 5e-4 and c.fluid.density == 1000.0
+    assert config.loads(config.to_toml(c)) == c
+
+
+def test_overrides_dotted_paths():
+    """--set KEY=VALUE parses TOML values, reaches nested and list entries, and appends at len(list)."""
+    c = config.loads(GOOD)
+    ov = dict(config.parse_override(s) for s in
+              ["solver.dt=2.5e-4", "solver.precision=float32", "probes.0.position=[0.92, 0.1]",
+               "baffles.0.height=0.1", "run.progress=false"])
+    c2 = c.with_overrides(ov)
+    assert c2.solver.dt == 2.5e-4 and c2.solver.precision == "float32"
+    assert c2.probes[0].position == (0.92, 0.1)
+    assert len(c2.baffles) == 1 and c2.baffles[0].height == 0.1 and c2.baffles[0].length == 0.3
+    assert c2.run.progress is False
+
+
+@pytest.mark.parametrize("desc,bad,key", BAD, ids=[b[0] for b in BAD])
+def test_bad_config_names_key(tmp_path, capsys, desc, bad, key):
+    """Each malformed config exits with code 2 and a one-line message naming the key."""
+    text = GOOD + (bad if isinstance(bad, str) else "")
+    f = tmp_path / "c.toml"
+    f.write_text(text)
+    args = ["run", str(f), "--out", str(tmp_path / "out"), "--no-progress"]
+    if isinstance(bad, dict):
+        for k, v in bad.items():
+            args += ["--set", f"{k}={_toml(v)}"]
+    code = cli.main(args)
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    assert len(err.splitlines()) == 1, err
+    assert key in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def _toml(v):
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return repr(v)
+
+
+def test_unknown_key_suggests_closest(tmp_path):
+    """An unknown key's message names the closest valid key."""
+    with pytest.raises(config.ConfigError) as e:
+        config.loads(GOOD + "[solver]\ngama = 0.01\n")
+    assert "gamma" in str(e.value) and e.value.key == "solver.gama"
+
+
+def test_invalid_toml_and_missing_file(tmp_path, capsys):
+    """A file that is not TOML, or is missing, is exit code 2 with one line."""
+    f = tmp_path / "broken.toml"
+    f.write_text("dim = = 2")
+    assert cli.main(["run", str(f), "--out", str(tmp_path / "o")]) == 2
+    assert cli.main(["run", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "not valid TOML" in err[0] and "cannot be read" in err[1]
+
+
+def test_exit_code_in_subprocess(tmp_path):
+    """The console entry point really exits with 2 (no traceback) for a bad value."""
+    f = tmp_path / "c.toml"
+    f.write_text(GOOD)
+    r = subprocess.run([sys.executable, "-m", "mpsjax.cli", "run", str(f), "--out", str(tmp_path / "o"),
+                        "--set", "solver.gamma=2"], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert "solver.gamma" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_bundled_configs_are_valid():
+    """Every config in configs/ loads and validates."""
+    import pathlib
+
+    for p in sorted((pathlib.Path(__file__).parents[1] / "configs").glob("*.toml")):
+        config.load(str(p))
+
+
+def test_readme_documents_every_key():
+    """README.md's schema table lists every config key with its default (kept in step with the code)."""
+    import pathlib
+
+    readme = (pathlib.Path(__file__).parents[1] / "README.md").read_text()
+    for line in config.schema_markdown().splitlines()[2:]:
+        assert line in readme, line

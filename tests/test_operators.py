@@ -1,0 +1,84 @@
+"""Operators on a perfect lattice (METHOD.md, "Operators").
+
+Reference: exact derivatives of polynomial fields.  On a lattice with full support the MPS
+gradient of a linear field and the MPS Laplacian of a quadratic field are exact by symmetry
+(the Laplacian because lambda is defined from the same lattice), so the tolerance is round-off:
+1e-9 relative.  The corrected gradient is exact for a linear field with *any* neighbourhood, so it
+is checked on the boundary rows too.
+"""
+import itertools
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mpsjax import kernels, neighbors, operators as ops
+
+
+def lattice(dim, n, l0):
+    g = np.meshgrid(*[(np.arange(n) + 0.5) * l0] * dim, indexing="ij")
+    return np.stack([x.ravel() for x in g], axis=1)
+
+
+@pytest.mark.parametrize("dim,n", [(2, 16), (3, 10)])
+def test_gradient_linear_and_laplacian_quadratic(dim, n):
+    """grad(a . r) = a and lap(|r|^2) = 2D in the interior, to 1e-9 relative."""
+    l0 = 0.01
+    pos = lattice(dim, n, l0)
+    ref = kernels.reference(dim, l0, 2.1, 4.0)
+    active = np.ones(len(pos), bool)
+    spec = neighbors.allocate(pos, active, 4.0 * l0, pos.min(0) - l0, pos.max(0) + l0)
+    nl = neighbors.build(spec, jnp.asarray(pos), jnp.asarray(active))
+    pr = ops.pairs(jnp.asarray(pos), nl.idx, 2.1 * l0, 4.0 * l0)
+    a = np.arange(1, dim + 1, dtype=float) * 1000.0
+    p = jnp.asarray(pos @ a)
+    ones = jnp.ones_like(pr.w_nd)
+    g = np.asarray(ops.pressure_gradient(pr, p, ones, dim, ref.n0_nd, "diff"))
+    g_sum = np.asarray(ops.pressure_gradient(pr, p, ones, dim, ref.n0_nd, "sum"))
+    cm = ops.correction_matrix(pr, ones, dim, ref.n0_nd, 0.01)
+    g_corr = np.asarray(ops.pressure_gradient(pr, p, ones, dim, ref.n0_nd, "diff", cm))
+    lap = np.asarray(ops.laplacian(pr, jnp.asarray((pos**2).sum(1)), ref.lap_coef))
+    lo, hi = pos.min(0) + 4 * l0, pos.max(0) - 4 * l0
+    inner = np.all((pos >= lo - 1e-12) & (pos <= hi + 1e-12), axis=1)
+    assert inner.sum() > 0
+    np.testing.assert_allclose(g[inner], np.broadcast_to(a, g[inner].shape), rtol=1e-9)
+    np.testing.assert_allclose(g_sum[inner], np.broadcast_to(a, g[inner].shape), rtol=1e-9)
+    np.testing.assert_allclose(lap[inner], 2 * dim, rtol=1e-9)
+    # corrected gradient: exact everywhere, boundary rows included
+    np.testing.assert_allclose(g_corr, np.broadcast_to(a, g.shape), rtol=1e-9)
+    # uncorrected is not exact at the boundary (a one-sided neighbourhood)
+    assert np.abs(g[~inner] - a).max() > 1e-3 * np.abs(a).max()
+
+
+def test_number_density_and_surface_vector():
+    """n = n0 and F = 0 in the interior; |F| = |F|0 on a flat free surface row."""
+    l0, dim = 0.01, 2
+    pos = lattice(dim, 16, l0)
+    ref = kernels.reference(dim, l0, 2.1, 4.0)
+    active = np.ones(len(pos), bool)
+    spec = neighbors.allocate(pos, active, 4.0 * l0, pos.min(0) - l0, pos.max(0) + l0)
+    nl = neighbors.build(spec, jnp.asarray(pos), jnp.asarray(active))
+    pr = ops.pairs(jnp.asarray(pos), nl.idx, 2.1 * l0, 4.0 * l0)
+    n = np.asarray(ops.number_density(pr))
+    f = np.linalg.norm(np.asarray(ops.surface_vector(pr, dim, ref.n0_nd)), axis=1)
+    inner = np.all((pos > 3 * l0) & (pos < 13 * l0), axis=1)
+    np.testing.assert_allclose(n[inner], ref.n0_nd, rtol=1e-12)
+    assert f[inner].max() < 1e-12
+    top = (pos[:, 1] > 15 * l0) & (pos[:, 0] > 3 * l0) & (pos[:, 0] < 13 * l0)
+    np.testing.assert_allclose(f[top], ref.f0, rtol=1e-9)
+
+
+def test_divergence_of_linear_velocity():
+    """div(A r) = trace(A) in the interior (isotropic lattice sum)."""
+    l0, dim = 0.01, 2
+    pos = lattice(dim, 16, l0)
+    ref = kernels.reference(dim, l0, 2.1, 4.0)
+    active = np.ones(len(pos), bool)
+    spec = neighbors.allocate(pos, active, 4.0 * l0, pos.min(0) - l0, pos.max(0) + l0)
+    nl = neighbors.build(spec, jnp.asarray(pos), jnp.asarray(active))
+    pr = ops.pairs(jnp.asarray(pos), nl.idx, 2.1 * l0, 4.0 * l0)
+    A = np.array([[0.3, -0.2], [0.5, 0.7]])
+    u = jnp.asarray(pos @ A.T)
+    d = np.asarray(ops.divergence(pr, u, dim, ref.n0_nd))
+    inner = np.all((pos > 3 * l0) & (pos < 13 * l0), axis=1)
+    np.testing.assert_allclose(d[inner], np.trace(A), rtol=1e-9)

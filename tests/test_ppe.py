@@ -1,0 +1,85 @@
+"""Pressure equation: PCG against a dense solve, and derivatives through custom_linear_solve.
+
+Reference: numpy.linalg.solve of the same matrix (assembled column by column from the matvec),
+and central finite differences of the solved pressure.
+"""
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mpsjax import config, operators as ops, ppe, scene, simulate
+from mpsjax.step import free_surface
+
+SMALL = """
+dim = 2
+l0 = 0.04
+[tank]
+length = 0.4
+height = 0.4
+fill_depth = 0.2
+[solver]
+dt = 1e-3
+"""
+
+
+def _system(scale=1.0):
+    cfg = config.loads(SMALL)
+    st, params, consts, sc = simulate.split(cfg)
+    state = simulate.init_state(st, consts)
+    kind = consts.kind
+    pos = consts.rest * scale
+    pr = ops.pairs(pos, state.nbr.idx, st.re_nd, st.re_lap)
+    fluid, wall = kind == scene.FLUID, kind == scene.WALL
+    n = ops.number_density(pr)
+    surf = free_surface(ops.surface_vector(pr, 2, st.ref.n0_nd), n, fluid, wall, st)
+    unknown = (fluid | wall) & ~surf
+    kj = ops.gather(kind, pr.j)
+    fw = (((kj == scene.FLUID) | (kj == scene.WALL)) & pr.valid).astype(pos.dtype)
+    return st, pr, unknown, fw
+
+
+def test_pcg_matches_dense_solve():
+    """Jacobi-PCG to 1e-12 equals the dense solve of the same SPD matrix to 1e-8 relative."""
+    st, pr, unknown, fw = _system()
+    matvec, diag = ppe.make_operator(pr, unknown, fw, st.ref.lap_coef, 0.0)
+    n = unknown.shape[0]
+    rng = np.random.default_rng(0)
+    b = jnp.where(unknown, jnp.asarray(rng.normal(size=n)) * 1e6, 0.0)
+    A = np.asarray(ppe.dense_matrix(matvec, n))
+    assert np.allclose(A, A.T, rtol=1e-12, atol=1e-9 * np.abs(A).max())
+    assert np.linalg.eigvalsh(A).min() > 0
+    x_dense = np.linalg.solve(A, np.asarray(b))
+    x, info = ppe.solve(matvec, b, jnp.zeros(n), diag, 1e-12, 5000)
+    assert 0 < int(info.iterations) < 5000 and float(info.residual) <= 1e-12
+    np.testing.assert_allclose(np.asarray(x), x_dense, rtol=1e-8, atol=1e-8 * np.abs(x_dense).max())
+    # warm start from the answer: converges at once
+    _, info2 = ppe.solve(matvec, b, jnp.asarray(x_dense), diag, 1e-10, 5000)
+    assert int(info2.iterations) <= 2
+
+
+def test_gradient_through_solve_matches_finite_differences():
+    """d/dtheta of sum(c * P(theta)), with theta in the source, the diagonal and the particle
+    positions (through the kernel weights), from the adjoint solve equals central differences."""
+    st0, pr0, unknown, fw = _system()
+    n = unknown.shape[0]
+    rng = np.random.default_rng(1)
+    b0 = jnp.where(unknown, jnp.asarray(rng.normal(size=n)) * 1e5, 0.0)
+    c = jnp.asarray(rng.normal(size=n))
+    cfg = config.loads(SMALL)
+    st, params, consts, _ = simulate.split(cfg)
+    idx = simulate.init_state(st, consts).nbr.idx
+
+    def loss(theta):
+        pos = consts.rest * (1.0 + 0.01 * theta)
+        pr = ops.pairs(pos, idx, st.re_nd, st.re_lap)
+        matvec, diag = ppe.make_operator(pr, unknown, fw, st.ref.lap_coef, 1e3 * theta**2)
+        p, _ = ppe.solve(matvec, b0 * (1.0 + theta), jnp.zeros(n), diag, 1e-13, 5000)
+        return jnp.sum(c * p)
+
+    theta = 0.3
+    g = float(jax.grad(loss)(theta))
+    h = 1e-4
+    fd = (float(loss(theta + h)) - float(loss(theta - h))) / (2 * h)
+    assert abs(g - fd) <= 1e-5 * max(abs(fd), 1e-12), (g, fd)
+    gj = float(jax.jvp(loss, (theta,), (1.0,))[1])
+    assert abs(gj - fd) <= 1e-5 * abs(fd)

@@ -1,0 +1,125 @@
+"""Whole runs against references nobody here made up.
+
+* Hydrostatics (SCENES.md): still water in the reference tank, pressure rho g d at depth d,
+  particles at rest.
+* Dam break: surge-front position of Koshizuka & Oka (1996), ../shared/data/koshizuka_oka_1996_front_pysph.csv.
+* float32 against float64 on the same short scene.
+"""
+import csv
+import json
+import os
+
+import numpy as np
+import pytest
+
+from mpsjax import cli, config, simulate
+from mpsjax.io import read_series
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CONFIGS = os.path.join(ROOT, "configs")
+RHO_G = 1000.0 * 9.81
+
+
+@pytest.fixture(scope="module")
+def hydrostatic_2d(tmp_path_factory):
+    """configs/hydrostatic.toml as bundled (l0 = 0.01, 0.2 s relaxed start, then 1 s), through the CLI."""
+    out = tmp_path_factory.mktemp("hydro")
+    code = cli.main(["run", os.path.join(CONFIGS, "hydrostatic.toml"), "--out", str(out), "--no-progress"])
+    return code, out
+
+
+def test_hydrostatic_2d_pressure_and_rest(hydrostatic_2d):
+    """Still water for 1 s: P1 within 3 % of rho g d (d = 0.25 m), P2 within 10 % (d = 0.06 m: the
+    P = 0 surface row sits l0/2 below the true surface, 0.5 l0 rho g = 49 Pa at l0 = 0.01), largest
+    fluid speed below 1 cm/s at the end, no particle beyond a wall, no NaN."""
+    code, out = hydrostatic_2d
+    assert code == 0
+    s = json.load(open(out / "summary.json"))
+    d = read_series(str(out / "series.csv"))
+    t = np.array(d["time"])
+    assert s["status"] == "ok" and t[-1] > 0.99 and s["simulated_time"] >= 1.0 - 1e-9
+    tail = t > 0.8
+    p1, p2 = np.mean(np.array(d["P1"])[tail]), np.mean(np.array(d["P2"])[tail])
+    assert abs(p1 / (RHO_G * 0.25) - 1) < 0.03, p1
+    assert abs(p2 / (RHO_G * 0.06) - 1) < 0.10, p2
+    assert s["final_max_speed"] < 0.01, s["final_max_speed"]
+    assert s["escaped_particles"] == 0
+    assert all(np.isfinite(v).all() for v in map(np.array, d.values()))
+
+
+def test_outputs_and_summary_keys(hydrostatic_2d):
+    """series.csv has time, one column per probe and front_x; summary.json the documented keys;
+    config.toml is the resolved config and reloads to the same Config."""
+    code, out = hydrostatic_2d
+    with open(out / "series.csv") as fh:
+        header = next(csv.reader(fh))
+    assert header == ["time", "P1", "P2", "front_x"]
+    s = json.load(open(out / "summary.json"))
+    for k in ("status", "peaks", "peaks_raw", "escaped_particles", "particles", "steps", "wall_time_s",
+              "compile_time_s", "particle_steps_per_s", "cg_iterations", "worst_cfl", "worst_residual"):
+        assert k in s, k
+    assert set(s["peaks"]) == {"P1", "P2"} and s["particles"]["fluid"] == 92 * 31
+    assert s["cg_iterations"]["max"] < 1000 and s["worst_residual"] <= 1e-8
+    c = config.load(str(out / "config.toml"))
+    assert c == config.load(os.path.join(CONFIGS, "hydrostatic.toml"))
+
+
+def test_dambreak_front_koshizuka_oka(tmp_path, shared_data):
+    """Surge front Z = x/L within 10 % of Koshizuka & Oka (1996) at every measured T <= 2.5
+    (L = 0.146 m, T = t sqrt(2 g / L)), at l0 = L/20."""
+    cfg = config.load(os.path.join(CONFIGS, "dambreak.toml"), {"run.end_time": 0.22})
+    s = simulate.run(cfg, str(tmp_path), progress=False)
+    assert s["status"] == "ok", s["message"]
+    d = read_series(str(tmp_path / "series.csv"))
+    L = 0.146
+    T = np.array(d["time"]) * np.sqrt(2 * 9.81 / L)
+    Z = (np.array(d["front_x"]) + cfg.l0 / 2) / L  # front of the particle's cell, not its centre
+    ref = np.loadtxt(shared_data / "koshizuka_oka_1996_front_pysph.csv", delimiter=",", comments="#", skiprows=3)
+    sel = (ref[:, 0] > 0) & (ref[:, 0] <= 2.5)
+    Zs = np.interp(ref[sel, 0], T, Z)
+    err = np.abs(Zs / ref[sel, 1] - 1)
+    assert err.max() < 0.10, list(zip(ref[sel, 0], ref[sel, 1], Zs))
+
+
+def test_float32_matches_float64(tmp_path):
+    """The same short scene (still water, l0 = 0.02, 0.1 s) in float32 and float64: probe means
+    agree within 1 %."""
+    res = {}
+    for prec in ("float32", "float64"):
+        cfg = config.load(os.path.join(CONFIGS, "hydrostatic.toml"),
+                          {"l0": 0.02, "run.end_time": 0.1, "run.settle_time": 0.0, "solver.precision": prec,
+                           "solver.cg_tol": 1e-5 if prec == "float32" else 1e-8})
+        s = simulate.run(cfg, str(tmp_path / prec), progress=False)
+        assert s["status"] == "ok"
+        d = read_series(str(tmp_path / prec / "series.csv"))
+        res[prec] = np.array([np.mean(d["P1"]), np.mean(d["P2"])])
+    np.testing.assert_allclose(res["float32"], res["float64"], rtol=0.01)
+
+
+def test_unstable_run_exit_code_3(tmp_path, capsys):
+    """A dam break with dt far too large (CFL well above the limit) stops with exit code 3 and a
+    message naming the failure and what to try; the rows before it are kept."""
+    code = cli.main(["run", os.path.join(CONFIGS, "dambreak.toml"), "--out", str(tmp_path), "--no-progress",
+                     "--set", "solver.dt=2.0e-3", "--set", "solver.cfl_max=0.2", "--set", "run.end_time=0.2"])
+    err = capsys.readouterr().err
+    assert code == 3, err
+    assert "unstable at step" in err and "try" in err
+    s = json.load(open(tmp_path / "summary.json"))
+    assert s["status"] == "unstable"
+    assert os.path.exists(tmp_path / "series.csv")
+
+
+@pytest.mark.slow
+def test_hydrostatic_3d(tmp_path):
+    """Still water in 3-D at a coarse resolution (l0 = 0.04, tank 0.92 x 0.2 x 0.62, 0.3 m deep,
+    0.2 s settle + 0.5 s): P1 within 5 % of rho g d, no particle beyond a wall."""
+    cfg = config.load(os.path.join(CONFIGS, "hydrostatic.toml"),
+                      {"dim": 3, "l0": 0.04, "tank.width": 0.2, "tank.fill_depth": 0.28, "run.end_time": 0.5,
+                       "probes.0.position": [0.0, 0.1, 0.06], "probes.1.position": [0.0, 0.1, 0.25]})
+    s = simulate.run(cfg, str(tmp_path), progress=False)
+    assert s["status"] == "ok"
+    d = read_series(str(tmp_path / "series.csv"))
+    t = np.array(d["time"])
+    p1 = np.mean(np.array(d["P1"])[t > 0.3])
+    assert abs(p1 / (RHO_G * (0.28 - 0.06)) - 1) < 0.05, p1
+    assert s["escaped_particles"] == 0 and s["final_max_speed"] < 0.02
