@@ -70,7 +70,7 @@ SECTIONS: dict[str, dict[str, F]] = {
         "re_nd": _num("float", 2.1, "kernel radius for number density, gradient, divergence, surface, in l0", lo=1.0, hi=4.0, lo_open=True),
         "re_lap": _num("float", 4.0, "kernel radius for the Laplacian (viscosity, pressure equation), in l0", lo=1.0, hi=6.0, lo_open=True),
         "surface_threshold": _num("float", 0.9, "free surface when |F| > threshold * |F|0", lo=0.0, hi=2.0, lo_open=True),
-        "surface_nd_beta": _num("float", 0.95, "number-density test threshold beta: 'n* < beta n0'", lo=0.0, hi=1.0),
+        "surface_nd_beta": _num("float", 0.90, "number-density test threshold beta: 'n* < beta n0'", lo=0.0, hi=1.0),
         "surface_fluid": F("str", "F_or_nd", "free-surface rule for fluid particles: |F| test only, both tests, or either", choices=("F", "F_and_nd", "F_or_nd")),
         "surface_wall": F("str", "F_or_nd", "free-surface (dry) rule for wall particles: |F| test only, or either test", choices=("F", "F_or_nd")),
         "density_source": F("str", "compression", "number-density part of the source: 'full' (n*-n0); 'compression' (max(n*-n0, 0)); 'interior' (full where no free-surface particle is within re_nd, compression only next to the surface, whose deficient support is no density error)", choices=("full", "compression", "interior")),
@@ -79,17 +79,18 @@ SECTIONS: dict[str, dict[str, F]] = {
         "precision": F("str", "float64", "floating-point precision of the particle state", choices=("float32", "float64")),
         "gradient": F("str", "diff", "pressure-gradient pair term: 'sum' (P_j+P_i), 'min' (P_j-min P), 'diff' (P_j-P_i), 'cmps' (P_i+P_j-Pmin_i-Pmin_j), 'diff_rs' (diff, repulsive towards surface neighbours)", choices=("sum", "min", "diff", "cmps", "diff_rs")),
         "gradient_correction": F("bool", True, "multiply the gradient by the corrective matrix (exact for linear fields)"),
-        "wall_pressure_in_gradient": F("str", "excluded", "pressure wall particles contribute to the fluid gradient", choices=("solved", "zero", "excluded")),
+        "wall_pressure_in_gradient": F("str", "excluded", "pressure wall particles contribute to the fluid gradient: solved, zero, excluded, or 'repulsive' (solved, pair term max(P_j - P_i, 0): walls push, never pull)", choices=("solved", "zero", "excluded", "repulsive")),
         "clamp_negative": F("bool", True, "set negative pressures to zero after the solve"),
         "compressibility": _num("float", 0.0, "alpha, Pa^-1: adds rho*alpha/dt^2 to the diagonal (0: incompressible)", lo=0.0, hi=1e-6),
         "collision": F("bool", True, "collision (anti-penetration) model for close fluid pairs"),
+        "collision_stage": F("str", "final", "when the collision model acts: after the explicit part, after the pressure correction, or both", choices=("explicit", "final", "both")),
         "collision_distance": _num("float", 0.8, "collision distance, in l0", lo=0.0, hi=1.0, lo_open=True),
         "restitution": _num("float", 0.2, "collision restitution coefficient", lo=0.0, hi=1.0),
         "shifting": _num("float", 0.0, "particle-shifting coefficient A: dr = -A l0^2 grad C each step (0 disables)", lo=0.0, hi=1.0),
         "shifting_max": _num("float", 0.1, "largest shift per step, in l0", lo=0.0, hi=1.0),
         "wall_layers": _num("int", 0, "solid layers solved in the pressure equation (0: as many as re_lap reaches)", lo=0, hi=10),
         "dummy_layers": _num("int", 0, "solid layers outside them, in number density only (0: as many as re_nd reaches)", lo=0, hi=10),
-        "neighbor_skin": _num("float", 0.3, "neighbour-list margin beyond re_lap, in l0", lo=0.0, hi=2.0),
+        "neighbor_skin": _num("float", 0.0, "neighbour-list margin beyond re_lap, in l0 (the list built at r* also serves the next step's viscous term)", lo=0.0, hi=2.0),
         "cfl_max": _num("float", 0.5, "a step with max|u| dt / l0 above this is a reported failure", lo=0.0, hi=10.0, lo_open=True),
     },
     "probe": {
@@ -493,3 +494,7 @@ def schema_markdown() -> str:
             rows.append(f"| `{key}` | {'required' if f.default is None else _toml_value(f.default)} | "
                         f"{_describe(f).removeprefix('must be ')} | {f.doc} |")
     return "\n".join(rows)
+
+
+if __name__ == "__main__":  # python -m mpsjax.config: print the schema table README.md shows
+    print(schema_markdown())

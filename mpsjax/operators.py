@@ -89,7 +89,8 @@ def correction_matrix(pr: Pairs, mask_j, dim: int, n0: float, det_min: float):
     return jnp.where(ok[:, None, None], jnp.linalg.inv(safe), dim * eye)
 
 
-def pressure_gradient(pr: Pairs, p, mask_j, dim: int, n0: float, form: str, cmat=None, surface_j=None):
+def pressure_gradient(pr: Pairs, p, mask_j, dim: int, n0: float, form: str, cmat=None, surface_j=None,
+                      push_only_j=None):
     """<grad P>_i over neighbours in mask_j (N, K). p: (N,), Pa. Returns (N, D), Pa/m.
 
     form: 'sum' -> (P_j + P_i); 'diff' -> (P_j - P_i); 'min' -> (P_j - Phat_i), Phat_i the minimum of
@@ -97,7 +98,8 @@ def pressure_gradient(pr: Pairs, p, mask_j, dim: int, n0: float, form: str, cmat
     (Khayyer & Gotoh 2008: antisymmetric, repulsion scaled by the local excess over the minimum);
     'diff_rs' -> (P_j - P_i), but the repulsive (P_j + P_i) towards free-surface neighbours
     (surface_j (N, K) bool): the diff form alone lets a particle below the surface accelerate into
-    the P = 0 surface row (negative stiffness), the repulsive pair term restores it.  cmat: (N, D, D) corrective matrix, or None for
+    the P = 0 surface row (negative stiffness), the repulsive pair term restores it.
+    push_only_j: (N, K) bool neighbours whose pair term is clipped at 0 (they push, never pull).  cmat: (N, D, D) corrective matrix, or None for
     the plain D / n0 operator.
     """
     pj = gather(p, pr.j)
@@ -116,6 +118,8 @@ def pressure_gradient(pr: Pairs, p, mask_j, dim: int, n0: float, form: str, cmat
             pair = (pj + p[:, None]) - (gather(phat, pr.j) + phat[:, None])
     else:
         raise ValueError(f"unknown gradient form {form!r}")
+    if push_only_j is not None:  # these neighbours only push i away: pair term clipped at 0
+        pair = jnp.where(push_only_j, jnp.maximum(pair, 0.0), pair)
     v = jnp.sum((pair * pr.w_nd * mask_j / pr.r2)[..., None] * pr.rij, axis=1)
     if cmat is None:
         return (dim / n0) * v

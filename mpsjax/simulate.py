@@ -47,7 +47,7 @@ def _static(cfg: Config, sc: scene_mod.Scene, spec: neighbors.NeighborSpec) -> S
     return Static(
         dim=cfg.dim, l0=l0, dt=s.dt, ref=sc.ref, re_nd=s.re_nd * l0, re_lap=s.re_lap * l0, spec=spec,
         dtype=s.precision, gradient=s.gradient, gradient_correction=s.gradient_correction,
-        wall_pressure=s.wall_pressure_in_gradient, clamp_negative=s.clamp_negative, collision=s.collision,
+        wall_pressure=s.wall_pressure_in_gradient, clamp_negative=s.clamp_negative, collision=s.collision, collision_stage=s.collision_stage,
         collision_distance=s.collision_distance * l0, restitution=s.restitution,
         surface_threshold=s.surface_threshold, surface_nd_beta=s.surface_nd_beta,
         density_source=s.density_source, surface_fluid=s.surface_fluid, surface_wall=s.surface_wall, cg_tol=s.cg_tol, cg_max_iter=s.cg_max_iter,
@@ -157,7 +157,8 @@ class Progress:
 def _failure_message(kind: str, step: int, t: float, obs_i: dict, st: Static) -> str:
     what = {
         "nan": "NaN/Inf in positions or pressure",
-        "escaped": f"{obs_i['escaped']} fluid particle(s) beyond a wall face",
+        "escaped": f"{obs_i['escaped']} fluid particle(s) beyond a wall face (first: particle {obs_i['bad_index']} "
+                   f"at {np.round(obs_i['bad_pos'], 4).tolist()} m)",
         "cg_fail": f"CG did not converge in {st.cg_max_iter} iterations (residual {obs_i['cg_residual']:.2e})",
         "cfl_fail": f"CFL {obs_i['cfl']:.3f} above solver.cfl_max = {st.cfl_max:g}",
     }[kind]

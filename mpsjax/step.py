@@ -40,6 +40,7 @@ class Static(NamedTuple):
     wall_pressure: str
     clamp_negative: bool
     collision: bool
+    collision_stage: str
     collision_distance: float
     restitution: float
     surface_threshold: float
@@ -97,7 +98,8 @@ class State(NamedTuple):
 class Observables(NamedTuple):
     """Per-step records: probes (P,) Pa; gauges (G,) m; front_x m; max_speed m/s; cfl; cg_iters;
     cg_residual; n_surface; failure flags nan, escaped (count), overflow, cg_fail, cfl_fail; and
-    nbr_max, cell_max: the largest neighbour count and cell occupancy (to re-size on overflow)."""
+    nbr_max, cell_max: the largest neighbour count and cell occupancy (to re-size on overflow);
+    bad_index, bad_pos: the first particle beyond a wall or with a non-finite position, else -1."""
 
     probes: jnp.ndarray
     gauges: jnp.ndarray
@@ -114,6 +116,8 @@ class Observables(NamedTuple):
     cfl_fail: jnp.ndarray
     nbr_max: jnp.ndarray
     cell_max: jnp.ndarray
+    bad_index: jnp.ndarray
+    bad_pos: jnp.ndarray
 
 
 def gravity_vector(dim: int, g, dtype):
@@ -198,7 +202,7 @@ def make_step(st: Static):
         kind_j = ops.gather(kind, nbr.idx)  # sentinel reads 0 but its weights are 0
         fluid_j, wall_j = (kind_j == FLUID) & pr.valid, (kind_j == WALL) & pr.valid
         solid_j = ((kind_j == WALL) | (kind_j == DUMMY)) & pr.valid
-        if st.collision:
+        if st.collision and st.collision_stage in ("explicit", "both"):
             u_star, r_star = collide(pr, u_star, r_star, fluid, solid_j, st.collision_distance, st.restitution, dt)
             pr = ops.pairs(r_star, nbr.idx, st.re_nd, st.re_lap)
         n_star = ops.number_density(pr)
@@ -237,9 +241,13 @@ def make_step(st: Static):
         if st.gradient_correction:
             cmat = ops.correction_matrix(pr, gmask, D, ref.n0_nd, 0.05 if D == 2 else 0.01)
         surface_j = ops.gather(surface, nbr.idx) & pr.valid
-        grad = ops.pressure_gradient(pr, p_g, gmask, D, ref.n0_nd, st.gradient, cmat, surface_j)
+        push_only = wall_j if st.wall_pressure == "repulsive" else None
+        grad = ops.pressure_gradient(pr, p_g, gmask, D, ref.n0_nd, st.gradient, cmat, surface_j, push_only)
         u_new = jnp.where(fluid[:, None], u_star - dt / rho * grad, u_star)
         r_new = jnp.where(fluid[:, None], r_star + dt * (u_new - u_star), r_star)
+        if st.collision and st.collision_stage in ("final", "both"):
+            pr_new = ops.pairs(r_new, nbr.idx, st.re_nd, st.re_lap)
+            u_new, r_new = collide(pr_new, u_new, r_new, fluid, solid_j, st.collision_distance, st.restitution, dt)
         u_new = jnp.where(fluid[:, None], (1.0 - params.damping) * u_new, u_new)
         if st.shifting > 0:
             r_new = r_new + shift(pr, fvec, surface, fluid, st.shifting, st.shifting_max, st.l0, D, ref.n0_nd)
@@ -251,12 +259,16 @@ def make_step(st: Static):
         obs_p = probes.probe_pressures(r_new, p, consts, t1, params, st, fluid, wall & unknown)
         gauges = probes.gauge_levels(r_new, consts, t1, params, st, fluid)
         front = probes.front_position(r_new, fluid)
-        escaped = jnp.sum(probes.outside_tank(r_new, t1, params, st) & fluid).astype(jnp.int32)
+        out = probes.outside_tank(r_new, t1, params, st) & fluid
+        escaped = jnp.sum(out).astype(jnp.int32)
+        bad = out | ~jnp.all(jnp.isfinite(r_new), axis=1)
+        bad_index = jnp.where(jnp.any(bad), jnp.argmax(bad), -1).astype(jnp.int32)
         nan = ~(jnp.all(jnp.isfinite(r_new)) & jnp.all(jnp.isfinite(p)))
         cg_fail = (info.iterations >= st.cg_max_iter) & (info.residual > st.cg_tol)
         obs = Observables(obs_p, gauges, front, max_speed, cfl, info.iterations, info.residual,
                           jnp.sum(surface & fluid).astype(jnp.int32), nan, escaped, nbr.overflow, cg_fail,
-                          cfl > st.cfl_max, jnp.max(nbr.count), nbr.max_cell)
+                          cfl > st.cfl_max, jnp.max(nbr.count), nbr.max_cell, bad_index,
+                          r_new[jnp.maximum(bad_index, 0)])
         new = State(r_new, u_new, p, t1, state.step + 1, nbr)
         return new, obs
 
