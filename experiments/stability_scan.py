@@ -28,7 +28,7 @@ VARIANTS = {
     "4 + wall pressure excluded from gradient": {**BARE, "solver.collision": True, "solver.gradient": "diff", "solver.gradient_correction": True, "solver.wall_pressure_in_gradient": "excluded"},
     "5 + fluid surface |F| or n* test": {**BARE, "solver.collision": True, "solver.gradient": "diff", "solver.gradient_correction": True, "solver.wall_pressure_in_gradient": "excluded", "solver.surface_fluid": "F_or_nd"},
     "6 + compression-only n-source": {**BARE, "solver.collision": True, "solver.gradient": "diff", "solver.gradient_correction": True, "solver.wall_pressure_in_gradient": "excluded", "solver.surface_fluid": "F_or_nd", "solver.density_source": "compression"},
-    "7 + beta = 0.95 (solver defaults)": {"run.settle_time": 0.0},
+    "7 + beta = 0.90 (solver defaults, no relaxed start)": {"run.settle_time": 0.0},
     "8 + 0.2 s relaxed start (bundled config)": {},
     "A default without collision": {"solver.collision": False},
     "B default without clamping": {"solver.clamp_negative": False},
