@@ -187,7 +187,6 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
     names = [p.name for p in cfg.probes]
     gnames = [g.name for g in cfg.gauges]
     writer = io.SeriesWriter(os.path.join(out_dir, "series.csv"), ["time", *names, "front_x", *gnames])
-    bar = Progress(cfg.run.end_time, cfg.run.progress if progress is None else progress)
     counts = prep.scene.counts()
     n_active = counts["fluid"] + counts["wall"] + counts["dummy"]
 
@@ -201,6 +200,7 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
                 break
         state = state._replace(t=jnp.zeros_like(state.t), step=jnp.int32(0))
     settle_s = time.perf_counter() - settle_s
+    bar = Progress(cfg.run.end_time, cfg.run.progress if progress is None else progress)
     stats = dict(cg_sum=0, cg_max=0, cfl=0.0, res=0.0, raw_peak=np.full(len(names), -np.inf), escaped=0,
                  steps=0, speed=0.0, realloc=0)
     series_peak = np.full(len(names), -np.inf)

@@ -31,8 +31,8 @@ def hydrostatic_2d(tmp_path_factory):
 def test_hydrostatic_2d_pressure_and_rest(hydrostatic_2d):
     """Still water for 1 s at l0 = 0.01: P1 within 3 % of rho g d (d = 0.25 m); P2 within 10 %
     (d = 0.06 m: the P = 0 surface row sits l0/2 below the true surface, 0.5 l0 rho g = 49 Pa);
-    no particle beyond a wall, no NaN, and the largest fluid speed at the end below 3 cm/s (the
-    bare formulation reaches 0.1-3 m/s; the 1 cm/s target holds at l0 = 0.02, see the next test)."""
+    no particle beyond a wall, no NaN, and the largest fluid speed at the end below 1 cm/s (measured
+    9.3 mm/s; the bare formulation blows up within 0.7 s, with collision it keeps 0.17 m/s)."""
     code, out = hydrostatic_2d
     assert code == 0
     s = json.load(open(out / "summary.json"))
@@ -43,7 +43,7 @@ def test_hydrostatic_2d_pressure_and_rest(hydrostatic_2d):
     p1, p2 = np.mean(np.array(d["P1"])[tail]), np.mean(np.array(d["P2"])[tail])
     assert abs(p1 / (RHO_G * 0.25) - 1) < 0.03, p1
     assert abs(p2 / (RHO_G * 0.06) - 1) < 0.10, p2
-    assert s["final_max_speed"] < 0.03, s["final_max_speed"]
+    assert s["final_max_speed"] < 0.01, s["final_max_speed"]
     assert s["escaped_particles"] == 0
     assert all(np.isfinite(v).all() for v in map(np.array, d.values()))
 
