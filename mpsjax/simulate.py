@@ -168,6 +168,16 @@ def _failure_message(kind: str, step: int, t: float, obs_i: dict, st: Static) ->
     return f"unstable at step {step} (t = {t:.4f} s): {what}; try {hint}"
 
 
+def _regrow(st: Static, state: State, consts: Consts, params: Params, obs: Observables, chunk_len: int):
+    """Neighbour overflow in a chunk: a larger spec, the state's list rebuilt with it, and the chunk
+    compiled for it. Returns (static, state, compiled chunk, compile seconds)."""
+    spec = neighbors.grow(st.spec, neighbors.NeighborList(None, obs.nbr_max, obs.cell_max, None))
+    st = st._replace(spec=spec)
+    state = state._replace(nbr=neighbors.build(spec, state.pos, consts.kind != scene_mod.INACTIVE))
+    fn, c_s = compiled_chunk(st, chunk_len, state, params, consts)
+    return st, state, fn, c_s
+
+
 def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
     """Run a config to run.end_time, writing DIR/series.csv, DIR/summary.json, DIR/config.toml.
 
@@ -195,8 +205,14 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
     if settle_steps:  # relaxed start: damped steps with the same compiled chunk, then t = 0
         p_settle = params._replace(damping=jnp.asarray(cfg.run.settle_damping, params.damping.dtype))
         while int(state.step) < settle_steps:
-            state, obs = fn(state, p_settle, consts, jnp.int32(settle_steps))
-            if bool(np.asarray(failed(obs))[: settle_steps].any()):
+            new_state, obs = fn(state, p_settle, consts, jnp.int32(settle_steps))
+            obs = Observables(*(np.asarray(o)[: settle_steps - int(state.step)] for o in obs))
+            if obs.overflow.any():
+                st, state, fn, c_s = _regrow(st, state, consts, params, obs, chunk_len)
+                compile_s += c_s
+                continue
+            state = new_state
+            if bool(np.asarray(failed(obs)).any()):
                 break
         state = state._replace(t=jnp.zeros_like(state.t), step=jnp.int32(0))
     settle_s = time.perf_counter() - settle_s
@@ -215,10 +231,7 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
         n_valid = min(chunk_len, n_total - step0)
         obs = Observables(*(np.asarray(a)[:n_valid] for a in obs))
         if obs.overflow.any():  # re-allocate the neighbour list with more room and redo the chunk
-            spec = neighbors.grow(st.spec, neighbors.NeighborList(None, obs.nbr_max, obs.cell_max, None))
-            st = st._replace(spec=spec)
-            state = state._replace(nbr=neighbors.build(spec, state.pos, consts.kind != scene_mod.INACTIVE))
-            fn, c_s = compiled_chunk(st, chunk_len, state, params, consts)
+            st, state, fn, c_s = _regrow(st, state, consts, params, obs, chunk_len)
             compile_s += c_s
             stats["realloc"] += 1
             continue

@@ -6,8 +6,6 @@ gradient of a linear field and the MPS Laplacian of a quadratic field are exact 
 1e-9 relative.  The corrected gradient is exact for a linear field with *any* neighbourhood, so it
 is checked on the boundary rows too.
 """
-import itertools
-
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -20,16 +18,21 @@ def lattice(dim, n, l0):
     return np.stack([x.ravel() for x in g], axis=1)
 
 
-@pytest.mark.parametrize("dim,n", [(2, 16), (3, 10)])
-def test_gradient_linear_and_laplacian_quadratic(dim, n):
-    """grad(a . r) = a and lap(|r|^2) = 2D in the interior, to 1e-9 relative."""
-    l0 = 0.01
+def lattice_pairs(dim, n, l0):
+    """Positions (M, dim) of an n^dim lattice, its reference constants and pair geometry."""
     pos = lattice(dim, n, l0)
     ref = kernels.reference(dim, l0, 2.1, 4.0)
     active = np.ones(len(pos), bool)
     spec = neighbors.allocate(pos, active, 4.0 * l0, pos.min(0) - l0, pos.max(0) + l0)
     nl = neighbors.build(spec, jnp.asarray(pos), jnp.asarray(active))
-    pr = ops.pairs(jnp.asarray(pos), nl.idx, 2.1 * l0, 4.0 * l0)
+    return pos, ref, ops.pairs(jnp.asarray(pos), nl.idx, 2.1 * l0, 4.0 * l0)
+
+
+@pytest.mark.parametrize("dim,n", [(2, 16), (3, 10)])
+def test_gradient_linear_and_laplacian_quadratic(dim, n):
+    """grad(a . r) = a and lap(|r|^2) = 2D in the interior, to 1e-9 relative."""
+    l0 = 0.01
+    pos, ref, pr = lattice_pairs(dim, n, l0)
     a = np.arange(1, dim + 1, dtype=float) * 1000.0
     p = jnp.asarray(pos @ a)
     ones = jnp.ones_like(pr.w_nd)
@@ -53,12 +56,7 @@ def test_gradient_linear_and_laplacian_quadratic(dim, n):
 def test_number_density_and_surface_vector():
     """n = n0 and F = 0 in the interior; |F| = |F|0 on a flat free surface row."""
     l0, dim = 0.01, 2
-    pos = lattice(dim, 16, l0)
-    ref = kernels.reference(dim, l0, 2.1, 4.0)
-    active = np.ones(len(pos), bool)
-    spec = neighbors.allocate(pos, active, 4.0 * l0, pos.min(0) - l0, pos.max(0) + l0)
-    nl = neighbors.build(spec, jnp.asarray(pos), jnp.asarray(active))
-    pr = ops.pairs(jnp.asarray(pos), nl.idx, 2.1 * l0, 4.0 * l0)
+    pos, ref, pr = lattice_pairs(dim, 16, l0)
     n = np.asarray(ops.number_density(pr))
     f = np.linalg.norm(np.asarray(ops.surface_vector(pr, dim, ref.n0_nd)), axis=1)
     inner = np.all((pos > 3 * l0) & (pos < 13 * l0), axis=1)
@@ -71,12 +69,7 @@ def test_number_density_and_surface_vector():
 def test_divergence_of_linear_velocity():
     """div(A r) = trace(A) in the interior (isotropic lattice sum)."""
     l0, dim = 0.01, 2
-    pos = lattice(dim, 16, l0)
-    ref = kernels.reference(dim, l0, 2.1, 4.0)
-    active = np.ones(len(pos), bool)
-    spec = neighbors.allocate(pos, active, 4.0 * l0, pos.min(0) - l0, pos.max(0) + l0)
-    nl = neighbors.build(spec, jnp.asarray(pos), jnp.asarray(active))
-    pr = ops.pairs(jnp.asarray(pos), nl.idx, 2.1 * l0, 4.0 * l0)
+    pos, ref, pr = lattice_pairs(dim, 16, l0)
     A = np.array([[0.3, -0.2], [0.5, 0.7]])
     u = jnp.asarray(pos @ A.T)
     d = np.asarray(ops.divergence(pr, u, dim, ref.n0_nd))
