@@ -52,12 +52,13 @@ def front_position(r, fluid):
 
 
 def gauge_levels(r, consts, t, params, st, fluid):
-    """(G,) m: water level at each gauge x (tank frame): top of the highest fluid particle
-    within l0/2 of the gauge's vertical line, 0 where there is none."""
+    """(G,) m: water level at each gauge x (tank frame): top (centre + l0/2) of the highest fluid
+    particle closer than l0 to the gauge's vertical line (a band that always holds a particle
+    column), 0 where there is none."""
     if consts.gauge_x.shape[0] == 0:
         return jnp.zeros(0, r.dtype)
     rt = to_tank_frame(r, t, params)
-    near = (jnp.abs(rt[None, :, 0] - consts.gauge_x[:, None]) <= 0.5 * st.l0) & fluid[None, :]
+    near = (jnp.abs(rt[None, :, 0] - consts.gauge_x[:, None]) < st.l0) & fluid[None, :]
     top = jnp.max(jnp.where(near, rt[None, :, -1], -jnp.inf), axis=1)
     return jnp.where(jnp.isfinite(top), top + 0.5 * st.l0, 0.0)
 
