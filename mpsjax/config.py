@@ -31,7 +31,7 @@ class ConfigError(ValueError):
 # --------------------------------------------------------------------------- field specs
 @dataclass(frozen=True)
 class F:
-    """One schema field: kind in {'float', 'int', 'bool', 'str', 'vec', 'range'}."""
+    """One schema field: kind in {'float', 'int', 'bool', 'str', 'vec'}."""
 
     kind: str
     default: Any
@@ -77,7 +77,7 @@ SECTIONS: dict[str, dict[str, F]] = {
         "cg_tol": _num("float", 1e-8, "relative residual at which CG stops", lo=0.0, hi=0.1, lo_open=True),
         "cg_max_iter": _num("int", 1000, "CG iteration cap (hitting it is a reported failure)", lo=1, hi=100000),
         "precision": F("str", "float64", "floating-point precision of the particle state", choices=("float32", "float64")),
-        "gradient": F("str", "diff", "pressure-gradient pair term: 'sum' (P_j+P_i), 'min' (P_j-min P), 'diff' (P_j-P_i), 'cmps' (P_i+P_j-Pmin_i-Pmin_j), 'diff_rs' (diff, repulsive towards surface neighbours)", choices=("sum", "min", "diff", "cmps", "diff_rs")),
+        "gradient": F("str", "diff", "pressure-gradient pair term: 'sum' (P_j+P_i), 'min' (P_j-min P), 'diff' (P_j-P_i), 'cmps' (P_i+P_j-Pmin_i-Pmin_j)", choices=("sum", "min", "diff", "cmps")),
         "gradient_correction": F("bool", True, "multiply the gradient by the corrective matrix (exact for linear fields)"),
         "wall_pressure_in_gradient": F("str", "excluded", "pressure wall particles contribute to the fluid gradient: solved, zero, excluded, or 'repulsive' (solved, pair term max(P_j - P_i, 0): walls push, never pull)", choices=("solved", "zero", "excluded", "repulsive")),
         "clamp_negative": F("bool", True, "set negative pressures to zero after the solve"),
@@ -188,8 +188,6 @@ def _describe(f: F) -> str:
         return "must be a non-empty string"
     if f.kind == "vec":
         return f"must be a list of {' or '.join(map(str, f.length))} numbers"
-    if f.kind == "range":
-        return "must be a list [start, end] of two numbers with start < end"
     what = "an integer" if f.kind == "int" else "a number"
     parts = []
     if f.lo is not None:
@@ -230,10 +228,6 @@ def _check(key: str, f: F, v: Any) -> Any:
         if not isinstance(v, (list, tuple)) or len(v) not in f.length or not all(_is_num(x) for x in v):
             raise bad
         return tuple(float(x) for x in v)
-    if f.kind == "range":
-        if not isinstance(v, (list, tuple)) or len(v) != 2 or not all(_is_num(x) for x in v) or not v[0] < v[1]:
-            raise bad
-        return (float(v[0]), float(v[1]))
     raise AssertionError(f.kind)
 
 

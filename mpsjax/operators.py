@@ -89,26 +89,20 @@ def correction_matrix(pr: Pairs, mask_j, dim: int, n0: float, det_min: float):
     return jnp.where(ok[:, None, None], jnp.linalg.inv(safe), dim * eye)
 
 
-def pressure_gradient(pr: Pairs, p, mask_j, dim: int, n0: float, form: str, cmat=None, surface_j=None,
-                      push_only_j=None):
+def pressure_gradient(pr: Pairs, p, mask_j, dim: int, n0: float, form: str, cmat=None, push_only_j=None):
     """<grad P>_i over neighbours in mask_j (N, K). p: (N,), Pa. Returns (N, D), Pa/m.
 
     form: 'sum' -> (P_j + P_i); 'diff' -> (P_j - P_i); 'min' -> (P_j - Phat_i), Phat_i the minimum of
     P over i and its masked neighbours (Koshizuka); 'cmps' -> (P_i + P_j) - (Phat_i + Phat_j)
-    (Khayyer & Gotoh 2008: antisymmetric, repulsion scaled by the local excess over the minimum);
-    'diff_rs' -> (P_j - P_i), but the repulsive (P_j + P_i) towards free-surface neighbours
-    (surface_j (N, K) bool): the diff form alone lets a particle below the surface accelerate into
-    the P = 0 surface row (negative stiffness), the repulsive pair term restores it.
-    push_only_j: (N, K) bool neighbours whose pair term is clipped at 0 (they push, never pull).  cmat: (N, D, D) corrective matrix, or None for
-    the plain D / n0 operator.
+    (Khayyer & Gotoh 2008: antisymmetric, repulsion scaled by the local excess over the minimum).
+    cmat: (N, D, D) corrective matrix, or None for the plain D / n0 operator.
+    push_only_j: (N, K) bool neighbours whose pair term is clipped at 0 (they push, never pull).
     """
     pj = gather(p, pr.j)
     if form == "sum":
         pair = pj + p[:, None]
     elif form == "diff":
         pair = pj - p[:, None]
-    elif form == "diff_rs":
-        pair = jnp.where(surface_j, pj + p[:, None], pj - p[:, None])
     elif form in ("min", "cmps"):
         big = jnp.asarray(jnp.finfo(p.dtype).max, p.dtype)
         phat = jnp.minimum(p, jnp.min(jnp.where(mask_j * (pr.w_nd > 0), pj, big), axis=1))

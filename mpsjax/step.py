@@ -240,9 +240,8 @@ def make_step(st: Static):
         cmat = None
         if st.gradient_correction:
             cmat = ops.correction_matrix(pr, gmask, D, ref.n0_nd, 0.05 if D == 2 else 0.01)
-        surface_j = ops.gather(surface, nbr.idx) & pr.valid
         push_only = wall_j if st.wall_pressure == "repulsive" else None
-        grad = ops.pressure_gradient(pr, p_g, gmask, D, ref.n0_nd, st.gradient, cmat, surface_j, push_only)
+        grad = ops.pressure_gradient(pr, p_g, gmask, D, ref.n0_nd, st.gradient, cmat, push_only)
         u_new = jnp.where(fluid[:, None], u_star - dt / rho * grad, u_star)
         r_new = jnp.where(fluid[:, None], r_star + dt * (u_new - u_star), r_star)
         if st.collision and st.collision_stage in ("final", "both"):
