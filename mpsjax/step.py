@@ -260,9 +260,10 @@ def make_step(st: Static):
         front = probes.front_position(r_new, fluid)
         out = probes.outside_tank(r_new, t1, params, st) & fluid
         escaped = jnp.sum(out).astype(jnp.int32)
-        bad = out | ~jnp.all(jnp.isfinite(r_new), axis=1)
+        finite_r = jnp.all(jnp.isfinite(r_new), axis=1)
+        bad = out | ~finite_r
         bad_index = jnp.where(jnp.any(bad), jnp.argmax(bad), -1).astype(jnp.int32)
-        nan = ~(jnp.all(jnp.isfinite(r_new)) & jnp.all(jnp.isfinite(p)))
+        nan = ~(jnp.all(finite_r) & jnp.all(jnp.isfinite(p)))
         cg_fail = (info.iterations >= st.cg_max_iter) & (info.residual > st.cg_tol)
         obs = Observables(obs_p, gauges, front, max_speed, cfl, info.iterations, info.residual,
                           jnp.sum(surface & fluid).astype(jnp.int32), nan, escaped, nbr.overflow, cg_fail,

@@ -2,23 +2,13 @@
 import argparse
 
 from mpsjax import bench
-
-TINY = """
-dim = 2
-l0 = 0.04
-[tank]
-length = 0.4
-height = 0.4
-fill_depth = 0.2
-[solver]
-dt = 1e-3
-"""
+from scenes import SMALL_TANK
 
 
 def test_bench_tiny(tmp_path, capsys):
     """mpsjax bench on a tiny scene: a table on stdout and a CSV with every field, shares in [0, 1]."""
     cfg = tmp_path / "tiny.toml"
-    cfg.write_text(TINY)
+    cfg.write_text(SMALL_TANK)
     out = tmp_path / "bench.csv"
     args = argparse.Namespace(config=str(cfg), out=str(out), l0=[0.04], precision=["float64"], steps=5, repeats=2)
     assert bench.main(args) == 0

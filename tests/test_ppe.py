@@ -9,17 +9,7 @@ import numpy as np
 
 from mpsjax import config, operators as ops, ppe, scene, simulate
 from mpsjax.step import free_surface
-
-SMALL = """
-dim = 2
-l0 = 0.04
-[tank]
-length = 0.4
-height = 0.4
-fill_depth = 0.2
-[solver]
-dt = 1e-3
-"""
+from scenes import SMALL_TANK as SMALL
 
 
 def _system(scale=1.0):
