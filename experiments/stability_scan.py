@@ -1,6 +1,7 @@
 """Still-water scan of the METHOD.md choices: which variants stay at rest, and how accurate.
 
     python experiments/stability_scan.py --l0 0.02 --end-time 1.0 [--out experiments/results/stability_scan.csv]
+    python experiments/stability_scan.py --l0 0.02 --end-time 8.0 --only 8 9 10 E F --out experiments/results/stability_long.csv
 
 For each variant: status, time of failure, final largest fluid speed, mean probe pressure over
 the last 20 % of the run against rho g d (d = effective water depth above the probe), CG iterations.
@@ -20,6 +21,9 @@ from mpsjax.io import read_series
 BARE = {"solver.gradient": "sum", "solver.gradient_correction": False, "solver.wall_pressure_in_gradient": "solved",
         "solver.surface_fluid": "F", "solver.surface_wall": "F_or_nd", "solver.surface_nd_beta": 0.97,
         "solver.density_source": "full", "solver.collision": False, "run.settle_time": 0.0}
+# the defaults of session 1 (rows 1-8): no shifting, the Laplacian sums over the particles present
+OLD = {"solver.laplacian_empty": "ignore", "solver.shifting": 0.0}
+BARE = {**BARE, **OLD}
 # a ladder from METHOD.md's bare formulation to the default, one change per row, then ablations
 VARIANTS = {
     "1 bare METHOD.md: (Pj+Pi), walls solved, full n-source": BARE,
@@ -28,13 +32,17 @@ VARIANTS = {
     "4 + wall pressure excluded from gradient": {**BARE, "solver.collision": True, "solver.gradient": "diff", "solver.gradient_correction": True, "solver.wall_pressure_in_gradient": "excluded"},
     "5 + fluid surface |F| or n* test": {**BARE, "solver.collision": True, "solver.gradient": "diff", "solver.gradient_correction": True, "solver.wall_pressure_in_gradient": "excluded", "solver.surface_fluid": "F_or_nd"},
     "6 + compression-only n-source": {**BARE, "solver.collision": True, "solver.gradient": "diff", "solver.gradient_correction": True, "solver.wall_pressure_in_gradient": "excluded", "solver.surface_fluid": "F_or_nd", "solver.density_source": "compression"},
-    "7 + beta = 0.90 (solver defaults, no relaxed start)": {"run.settle_time": 0.0},
-    "8 + 0.2 s relaxed start (bundled config)": {},
+    "7 + beta = 0.90 (no relaxed start)": {**OLD, "run.settle_time": 0.0},
+    "8 + 0.2 s relaxed start (bundled config)": OLD,
+    "9 + empty support counts as P = 0 in the Laplacian": {"solver.shifting": 0.0},
+    "10 + shifting A = 0.002 (solver defaults)": {},
     "A default without collision": {"solver.collision": False},
     "B default without clamping": {"solver.clamp_negative": False},
     "C default with gamma = 1 (original source)": {"solver.gamma": 1.0},
     "D default with Koshizuka (Pj-Pmin) gradient": {"solver.gradient": "min", "solver.gradient_correction": False, "solver.wall_pressure_in_gradient": "solved"},
-    "E default with shifting A = 0.002": {"solver.shifting": 0.002},
+    "E default without shifting": {"solver.shifting": 0.0},
+    "F default with the Laplacian ignoring empty support": {"solver.laplacian_empty": "ignore"},
+    "G default with wall pressure extrapolated (Adami 2012)": {"solver.wall_pressure_in_gradient": "extrapolated"},
 }
 
 
@@ -43,14 +51,14 @@ def main(argv=None):
     ap.add_argument("--l0", type=float, default=0.02)
     ap.add_argument("--end-time", type=float, default=1.0)
     ap.add_argument("--precision", default="float64")
-    ap.add_argument("--only", nargs="*", default=None, help="substrings of variant names to run")
+    ap.add_argument("--only", nargs="*", default=None, help="row labels to run (the text before the first space: 1 .. 10, A .. G)")
     ap.add_argument("--out", default="experiments/results/stability_scan.csv")
     a = ap.parse_args(argv)
     simulate.enable_compilation_cache()
     base = config.load("configs/hydrostatic.toml")
     rows = []
     for name, ov in VARIANTS.items():
-        if a.only and not any(s in name for s in a.only):
+        if a.only and not any(name.startswith(s + " ") for s in a.only):
             continue
         cfg = base.with_overrides({"l0": a.l0, "run.end_time": a.end_time, "solver.precision": a.precision, **ov})
         out = f"/tmp/mpsjax_scan/{abs(hash(name))}"

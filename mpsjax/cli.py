@@ -56,7 +56,7 @@ def main(argv=None) -> int:
         from .bench import main as bench_main
 
         return bench_main(args)
-    summary = simulate.run(cfg, args.out, progress=not args.no_progress)
+    summary = simulate.run(cfg, args.out, progress=False if args.no_progress else None)
     if summary["status"] != "ok":
         print(f"mpsjax: {summary['message']}", file=sys.stderr)
         return 3

@@ -31,7 +31,7 @@ class ConfigError(ValueError):
 # --------------------------------------------------------------------------- field specs
 @dataclass(frozen=True)
 class F:
-    """One schema field: kind in {'float', 'int', 'bool', 'str', 'vec'}."""
+    """One schema field: kind in {'float', 'int', 'bool', 'str', 'vec' (a point), 'list' (numbers)}."""
 
     kind: str
     default: Any
@@ -41,6 +41,7 @@ class F:
     lo_open: bool = False  # lower bound exclusive
     choices: tuple | None = None
     length: tuple[int, ...] | None = None  # allowed vector lengths
+    optional: bool = False  # None (absent) is allowed: the field's doc says what it means
 
 
 def _num(kind, default, doc, lo=None, hi=None, lo_open=False):
@@ -79,14 +80,15 @@ SECTIONS: dict[str, dict[str, F]] = {
         "precision": F("str", "float64", "floating-point precision of the particle state", choices=("float32", "float64")),
         "gradient": F("str", "diff", "pressure-gradient pair term: 'sum' (P_j+P_i), 'min' (P_j-min P), 'diff' (P_j-P_i), 'cmps' (P_i+P_j-Pmin_i-Pmin_j)", choices=("sum", "min", "diff", "cmps")),
         "gradient_correction": F("bool", True, "multiply the gradient by the corrective matrix (exact for linear fields)"),
-        "wall_pressure_in_gradient": F("str", "excluded", "pressure wall particles contribute to the fluid gradient: solved, zero, excluded, or 'repulsive' (solved, pair term max(P_j - P_i, 0): walls push, never pull)", choices=("solved", "zero", "excluded", "repulsive")),
+        "wall_pressure_in_gradient": F("str", "excluded", "pressure wall particles contribute to the fluid gradient: solved, zero, excluded, 'repulsive' (solved, pair term max(P_j - P_i, 0): walls push, never pull), or 'extrapolated' from the fluid with the hydrostatic and wall-acceleration term (Adami et al. 2012)", choices=("solved", "zero", "excluded", "repulsive", "extrapolated")),
+        "laplacian_empty": F("str", "zero", "pressure Laplacian of a fluid particle whose support is cut by the free surface: 'ignore' the missing neighbours (sum over the particles there), or count the empty space as P = 0 ('zero': diagonal from n0)", choices=("ignore", "zero")),
         "clamp_negative": F("bool", True, "set negative pressures to zero after the solve"),
         "compressibility": _num("float", 0.0, "alpha, Pa^-1: adds rho*alpha/dt^2 to the diagonal (0: incompressible)", lo=0.0, hi=1e-6),
         "collision": F("bool", True, "collision (anti-penetration) model for close fluid pairs"),
         "collision_stage": F("str", "final", "when the collision model acts: after the explicit part, after the pressure correction, or both", choices=("explicit", "final", "both")),
         "collision_distance": _num("float", 0.8, "collision distance, in l0", lo=0.0, hi=1.0, lo_open=True),
         "restitution": _num("float", 0.2, "collision restitution coefficient", lo=0.0, hi=1.0),
-        "shifting": _num("float", 0.0, "particle-shifting coefficient A: dr = -A l0^2 grad C each step (0 disables)", lo=0.0, hi=1.0),
+        "shifting": _num("float", 0.002, "particle-shifting coefficient A: dr = -A l0^2 grad C each step (0 disables)", lo=0.0, hi=1.0),
         "shifting_max": _num("float", 0.1, "largest shift per step, in l0", lo=0.0, hi=1.0),
         "wall_layers": _num("int", 0, "solid layers solved in the pressure equation (0: as many as re_lap reaches)", lo=0, hi=10),
         "dummy_layers": _num("int", 0, "solid layers outside them, in number density only (0: as many as re_nd reaches)", lo=0, hi=10),
@@ -99,7 +101,15 @@ SECTIONS: dict[str, dict[str, F]] = {
         "particles": F("str", "fluid", "particles averaged: 'fluid' or 'fluid_wall' (fluid and wet wall particles)", choices=("fluid", "fluid_wall")),
     },
     "motion": {
-        "kind": F("str", "none", "prescribed tank motion (only 'none' for now)", choices=("none",)),
+        "kind": F("str", "none", "prescribed tank motion: none, roll theta0 sin(omega t + phase) about motion.center, sway x0 sin(omega t + phase) along x, or roll_sway (their sum)", choices=("none", "roll", "sway", "roll_sway")),
+        "roll_amplitude": _num("float", 0.0, "roll amplitude theta0, degrees (positive roll lifts the wall at x = L)", lo=0.0, hi=45.0),
+        "sway_amplitude": _num("float", 0.0, "sway amplitude x0, m", lo=0.0, hi=10.0),
+        "frequency": _num("float", 0.0, "angular frequency omega of roll and sway, rad/s", lo=0.0, hi=1000.0),
+        "roll_phase": _num("float", 0.0, "roll phase, degrees", lo=-360.0, hi=360.0),
+        "sway_phase": _num("float", 0.0, "sway phase, degrees", lo=-360.0, hi=360.0),
+        "center": F("vec", None, "roll centre, tank frame, m ([x, z] in 2-D, [x, y, z] in 3-D; a 2-D value is placed at mid-width in 3-D); default: the tank's geometric centre", length=(2, 3), optional=True),
+        "ramp_time": _num("float", 0.0, "smooth (cosine) ramp of the amplitude from 0 over this time, s (0: impulsive start)", lo=0.0, hi=1e4),
+        "duration": _num("float", 0.0, "motion stops at this time, s, ramped down over ramp_time (0: never; then free oscillation)", lo=0.0, hi=1e4),
     },
     "run": {
         "end_time": _num("float", 1.0, "simulated time, s", lo=0.0, hi=1e4, lo_open=True),
@@ -108,12 +118,15 @@ SECTIONS: dict[str, dict[str, F]] = {
         "settle_damping": _num("float", 0.02, "fraction of fluid velocity removed per settle step", lo=0.0, hi=1.0),
         "chunk_steps": _num("int", 0, "steps per compiled chunk between host checks (0: one output interval, at least 50 steps)", lo=0, hi=100000),
         "progress": F("bool", True, "progress bar on stderr"),
+        "peak_after": _num("float", 0.0, "reported peaks (summary.json) are over t >= this, s (e.g. to leave out an impulsive start)", lo=0.0, hi=1e4),
+        "snapshot_times": F("list", (), "times, s, of particle snapshots (ParaView .vtp files indexed by snapshots.pvd); each is taken at the nearest output-interval boundary"),
+        "snapshot_interval": _num("float", 0.0, "a snapshot every this many seconds as well, s (0: none)", lo=0.0, hi=1e4),
     },
 }
 
 TABLES: dict[str, dict[str, F]] = {
     "blocks": {
-        "lower": F("vec", None, "lower corner of a fluid box, tank frame, m ([x, z] in 2-D, [x, y, z] in 3-D)", length=(2, 3)),
+        "lower": F("vec", None, "lower corner of a fluid box, tank frame, m ([x, z] in 2-D, [x, y, z] in 3-D; in 3-D a 2-D box spans the whole width)", length=(2, 3)),
         "upper": F("vec", None, "upper corner of the box, m; the box is filled on the l0 lattice", length=(2, 3)),
     },
     "baffles": {
@@ -124,7 +137,7 @@ TABLES: dict[str, dict[str, F]] = {
     },
     "probes": {
         "name": F("str", None, "column name in series.csv"),
-        "position": F("vec", None, "point on a wall face, tank frame, m ([x, z] in 2-D, [x, y, z] in 3-D)", length=(2, 3)),
+        "position": F("vec", None, "point on a wall face, tank frame, m ([x, z] in 2-D, [x, y, z] in 3-D; in 3-D a 2-D point is placed at mid-width)", length=(2, 3)),
     },
     "gauges": {
         "name": F("str", None, "column name in series.csv (water level, m)"),
@@ -186,6 +199,8 @@ def _describe(f: F) -> str:
         return "must be true or false"
     if f.kind == "str":
         return "must be a non-empty string"
+    if f.kind == "list":
+        return "must be a list of numbers >= 0"
     if f.kind == "vec":
         return f"must be a list of {' or '.join(map(str, f.length))} numbers"
     what = "an integer" if f.kind == "int" else "a number"
@@ -203,6 +218,8 @@ def _is_num(v) -> bool:
 
 def _check(key: str, f: F, v: Any) -> Any:
     bad = ConfigError(key, v, _describe(f))
+    if v is None and f.optional:
+        return None
     if v is None:
         raise ConfigError(key, v, "is required: " + _describe(f)[5:])
     if f.kind == "bool":
@@ -224,6 +241,10 @@ def _check(key: str, f: F, v: Any) -> Any:
         if f.hi is not None and v > f.hi:
             raise bad
         return v
+    if f.kind == "list":
+        if not isinstance(v, (list, tuple)) or not all(_is_num(x) and x >= 0 for x in v):
+            raise bad
+        return tuple(sorted(float(x) for x in v))
     if f.kind == "vec":
         if not isinstance(v, (list, tuple)) or len(v) not in f.length or not all(_is_num(x) for x in v):
             raise bad
@@ -281,9 +302,25 @@ def from_dict(d: dict) -> Config:
                 vals[k] = _check(f"{name}.{i}.{k}", f, v)
             items.append(cls(**vals))
         kw[name] = tuple(items)
-    cfg = Config(**kw)
+    cfg = _lift_to_3d(Config(**kw))
     _check_consistency(cfg)
     return cfg
+
+
+def _lift_to_3d(c: Config) -> Config:
+    """In 3-D, 2-D ([x, z]) positions from a 2-D file: probes and the roll centre are placed at
+    mid-width, fluid blocks span the whole width.  So ``--set dim=3`` runs a 2-D file in 3-D."""
+    if c.dim != 3:
+        return c
+    B = c.tank.width
+
+    def lift(v, y):
+        return (v[0], y, v[1]) if v is not None and len(v) == 2 else v
+
+    probes = tuple(replace(p, position=lift(p.position, B / 2)) for p in c.probes)
+    blocks = tuple(replace(b, lower=lift(b.lower, 0.0), upper=lift(b.upper, B)) for b in c.blocks)
+    motion = replace(c.motion, center=lift(c.motion.center, B / 2))
+    return replace(c, probes=probes, blocks=blocks, motion=motion)
 
 
 def _check_consistency(c: Config) -> None:
@@ -302,13 +339,16 @@ def _check_consistency(c: Config) -> None:
     s = c.solver
     if s.re_lap < s.re_nd:
         raise ConfigError("solver.re_lap", s.re_lap, f"must be >= solver.re_nd = {s.re_nd:g}")
+    _check_motion(c)
     g = c.fluid.gravity
-    if g > 0:
-        # expected speed: free fall over the tank height (dam break / sloshing bound)
-        v = math.sqrt(2 * g * t.height)
+    wall_speed = _wall_speed(c)
+    if g > 0 or wall_speed > 0:
+        # expected speed: free fall over the tank height (dam break / sloshing bound) plus the
+        # largest speed of a wall point under the prescribed motion
+        v = math.sqrt(2 * g * t.height) + wall_speed
         bound = 1.0 * l0 / v
         if s.dt > bound:
-            raise ConfigError("solver.dt", s.dt, f"must be <= l0 / sqrt(2 g H) = {bound:.3g} s (CFL 1 at the free-fall speed over the tank height)")
+            raise ConfigError("solver.dt", s.dt, f"must be <= l0 / (sqrt(2 g H) + largest wall speed {wall_speed:.3g} m/s) = {bound:.3g} s (CFL 1 at the free-fall speed over the tank height)")
     if c.run.output_interval < s.dt:
         raise ConfigError("run.output_interval", c.run.output_interval, f"must be >= solver.dt = {s.dt:g}")
     ext = [t.length] + ([t.width] if D == 3 else []) + [t.height]
@@ -343,6 +383,43 @@ def _check_consistency(c: Config) -> None:
     for i, g_ in enumerate(c.gauges):
         if g_.x > t.length:
             raise ConfigError(f"gauges.{i}.x", g_.x, f"must be <= tank.length = {t.length:g}")
+
+
+def motion_center(c: Config) -> tuple:
+    """The roll centre, tank frame, m: motion.center or the tank's geometric centre."""
+    if c.motion.center is not None:
+        return tuple(c.motion.center)
+    t = c.tank
+    return (t.length / 2, t.width / 2, t.height / 2) if c.dim == 3 else (t.length / 2, t.height / 2)
+
+
+def _wall_speed(c: Config) -> float:
+    """Largest speed of a tank point under the motion (ignoring the ramp), m/s."""
+    m = c.motion
+    if m.kind == "none":
+        return 0.0
+    roll = math.radians(m.roll_amplitude) if m.kind in ("roll", "roll_sway") else 0.0
+    sway = m.sway_amplitude if m.kind in ("sway", "roll_sway") else 0.0
+    cx, cz = motion_center(c)[0], motion_center(c)[-1]
+    t = c.tank
+    radius = max(math.hypot(x - cx, z - cz) for x in (0.0, t.length) for z in (0.0, t.height))
+    return m.frequency * (roll * radius + sway)
+
+
+def _check_motion(c: Config) -> None:
+    m = c.motion
+    if m.kind == "none":
+        return
+    if m.frequency <= 0:
+        raise ConfigError("motion.frequency", m.frequency, f"must be > 0 rad/s for motion.kind = {m.kind!r}")
+    if m.kind in ("roll", "roll_sway") and m.roll_amplitude <= 0:
+        raise ConfigError("motion.roll_amplitude", m.roll_amplitude, f"must be > 0 degrees for motion.kind = {m.kind!r}")
+    if m.kind in ("sway", "roll_sway") and m.sway_amplitude <= 0:
+        raise ConfigError("motion.sway_amplitude", m.sway_amplitude, f"must be > 0 m for motion.kind = {m.kind!r}")
+    if m.center is not None and len(m.center) != c.dim:
+        raise ConfigError("motion.center", list(m.center), f"must have {c.dim} coordinates in {c.dim}-D")
+    if m.duration > 0 and m.duration < 2 * m.ramp_time:
+        raise ConfigError("motion.duration", m.duration, f"must be 0 (never stop) or >= 2 * motion.ramp_time = {2 * m.ramp_time:g} s")
 
 
 def _check_probe(c: Config, i: int, pos) -> None:
@@ -443,7 +520,8 @@ def to_dict(c: Config) -> dict:
     out: dict[str, Any] = {"dim": c.dim, "l0": c.l0}
     for name in _SECTION_CLS:
         sec = getattr(c, name)
-        out[name] = {f.name: getattr(sec, f.name) for f in fields(sec)}
+        out[name] = {f.name: (list(v) if isinstance(v, tuple) else v) for f in fields(sec)
+                     if (v := getattr(sec, f.name)) is not None}
     for name in _TABLE_CLS:
         out[name] = [{f.name: (list(v) if isinstance(v, tuple) else v) for f in fields(t)
                       if (v := getattr(t, f.name)) is not None} for t in getattr(c, name)]
@@ -485,7 +563,7 @@ def schema_markdown() -> str:
     for sec, spec in list(SECTIONS.items()) + [(f"{k}.N", v) for k, v in TABLES.items()]:
         for k, f in spec.items():
             key = f"{sec}.{k}" if sec else k
-            rows.append(f"| `{key}` | {'required' if f.default is None else _toml_value(f.default)} | "
+            rows.append(f"| `{key}` | {('unset' if f.optional else 'required') if f.default is None else _toml_value(f.default)} | "
                         f"{_describe(f).removeprefix('must be ')} | {f.doc} |")
     return "\n".join(rows)
 

@@ -1,22 +1,129 @@
-"""Prescribed rigid motion of the solids (walls, dummies, baffles).
+"""Prescribed rigid motion of the tank and everything fixed to it (walls, dummies, baffles,
+probes, gauges) — METHOD.md, "Moving tank".
 
-Only ``kind = "none"`` (a tank at rest) exists so far; rolling and swaying tanks (issue 3) add
-kinds here.  Every function maps body-frame positions to inertial positions and velocities at a
-time t, so probes and gauges (fixed in the tank) use the same transform.
+The pose at time t (s) maps a tank-frame (body) point s, m, to the inertial point
+
+    r = c + R(theta(t)) (s - c) + X(t) e_x,
+
+with R the rotation in the (x, vertical) plane (the roll axis is parallel to the tank width in
+3-D) and c the roll centre.  Positive theta is counter-clockwise in the (x, vertical) plane: it
+lifts the wall at x = L.  The histories are
+
+    theta(t) = e(t) theta0 sin(omega t + phi_roll),    X(t) = e(t) X0 sin(omega t + phi_sway),
+
+with the envelope e(t) = ramp(t) ramp(duration - t) (the second factor only when a duration is
+set): ramp(s) = (1 - cos(pi s / T)) / 2 for 0 < s < T (T = ramp_time), 1 beyond, 0 before.  With
+T = 0 the motion starts (and stops) abruptly: theta0 sin(omega t) starts with angular velocity
+theta0 omega, an impulsive start that the fluid answers with a pressure spike.
+
+Time is clipped at 0: before t = 0 (the relaxed start of a run, which runs at negative time)
+the tank holds its t = 0 pose.  Velocities are the exact time derivative of the pose (``jax.jvp``),
+so they are consistent with the positions for any envelope.
+
+Every amplitude, the frequency, phases, ramp and centre are traced leaves of
+:class:`mpsjax.step.Params` (a :class:`MotionParams`), so they can be swept with ``vmap`` or
+differentiated.  Which motion is present at all is static (``Static.moving``).
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import jax
 import jax.numpy as jnp
 
 
-def solid_state(rest, t, params):
-    """Positions (N, D), m, and velocities (N, D), m/s, at time t (s) of points with body-frame
-    positions ``rest`` (N, D).  A tank at rest: positions unchanged, velocity zero."""
-    del t, params
-    return rest, jnp.zeros_like(rest)
+class MotionParams(NamedTuple):
+    """Traced motion parameters. roll: rad; sway: m; omega: rad/s; phases: rad; ramp_time,
+    duration: s (duration <= 0: forever); center: (D,) roll centre, tank frame, m."""
+
+    roll: jnp.ndarray
+    sway: jnp.ndarray
+    omega: jnp.ndarray
+    roll_phase: jnp.ndarray
+    sway_phase: jnp.ndarray
+    ramp_time: jnp.ndarray
+    duration: jnp.ndarray
+    center: jnp.ndarray
 
 
-def to_tank_frame(pos, t, params):
-    """Inertial positions (N, D) -> tank-frame positions at time t (the inverse of solid_state)."""
-    del t, params
-    return pos
+def _ramp(s, T):
+    """Smooth 0 -> 1 ramp over s in [0, T] (cosine); a step at 0 when T = 0."""
+    T_safe = jnp.where(T > 0, T, 1.0)
+    smooth = 0.5 * (1.0 - jnp.cos(jnp.pi * jnp.clip(s / T_safe, 0.0, 1.0)))
+    return jnp.where(s <= 0, 0.0, jnp.where(T > 0, smooth, 1.0))
+
+
+def envelope(t, mp: MotionParams):
+    """() envelope e(t) in [0, 1] (time already clipped at 0 by the caller)."""
+    e = _ramp(t, mp.ramp_time)
+    stop = _ramp(mp.duration - t, mp.ramp_time)
+    # the start ramp makes e(0) = 0 only when T > 0; at t = 0 sin(phase) decides the pose
+    e = jnp.where(mp.ramp_time > 0, e, 1.0)
+    return jnp.where(mp.duration > 0, e * stop, e)
+
+
+def angles(t, mp: MotionParams):
+    """(theta rad, X m) at time t (s), with t clipped at 0."""
+    tau = jnp.maximum(t, 0.0)
+    e = envelope(tau, mp)
+    return (e * mp.roll * jnp.sin(mp.omega * tau + mp.roll_phase),
+            e * mp.sway * jnp.sin(mp.omega * tau + mp.sway_phase))
+
+
+def _rotate(v, theta):
+    """Rotate vectors v (N, D) by theta in the (x, vertical) plane."""
+    c, s = jnp.cos(theta), jnp.sin(theta)
+    x, z = v[:, 0], v[:, -1]
+    return v.at[:, 0].set(c * x - s * z).at[:, -1].set(s * x + c * z)
+
+
+def pose(body, t, mp: MotionParams):
+    """Inertial positions (N, D), m, of tank-frame points ``body`` (N, D) at time t (s)."""
+    theta, X = angles(t, mp)
+    c = mp.center.astype(body.dtype)
+    r = c + _rotate(body - c, theta.astype(body.dtype))
+    return r.at[:, 0].add(X.astype(body.dtype))
+
+
+def solid_state(rest, t, mp: MotionParams | None):
+    """Positions (N, D), m, and velocities (N, D), m/s, at time t (s) of points with tank-frame
+    positions ``rest`` (N, D).  ``mp = None``: a tank at rest."""
+    if mp is None:
+        return rest, jnp.zeros_like(rest)
+    t = jnp.asarray(t, rest.dtype)
+    return jax.jvp(lambda tt: pose(rest, tt, mp), (t,), (jnp.ones_like(t),))
+
+
+def solid_accel(rest, t, mp: MotionParams | None):
+    """Accelerations (N, D), m/s^2, at time t (s) of points with tank-frame positions ``rest``."""
+    if mp is None:
+        return jnp.zeros_like(rest)
+    t = jnp.asarray(t, rest.dtype)
+    return jax.jvp(lambda tt: solid_state(rest, tt, mp)[1], (t,), (jnp.ones_like(t),))[1]
+
+
+def to_tank_frame(pos, t, mp: MotionParams | None):
+    """Inertial positions (N, D), m -> tank-frame positions at time t (the inverse of pose)."""
+    if mp is None:
+        return pos
+    theta, X = angles(t, mp)
+    c = mp.center.astype(pos.dtype)
+    return c + _rotate(pos.at[:, 0].add(-X.astype(pos.dtype)) - c, -theta.astype(pos.dtype))
+
+
+def reach(body_extreme, center, roll_max, sway_max):
+    """Host helper: (lo, hi) (D,) bounds, m, that points within ``body_extreme`` (lo, hi) of the
+    tank frame stay inside for any roll up to roll_max (rad) and sway up to sway_max (m)."""
+    import numpy as np
+
+    lo, hi = (np.asarray(a, float) for a in body_extreme)
+    c = np.asarray(center, float)
+    lo2, hi2 = lo.copy(), hi.copy()
+    if roll_max > 0:
+        corners = np.array([[x, z] for x in (lo[0], hi[0]) for z in (lo[-1], hi[-1])]) - c[[0, -1]]
+        radius = float(np.max(np.linalg.norm(corners, axis=1)))
+        lo2[[0, -1]] = np.minimum(lo[[0, -1]], c[[0, -1]] - radius)
+        hi2[[0, -1]] = np.maximum(hi[[0, -1]], c[[0, -1]] + radius)
+    lo2[0] -= sway_max
+    hi2[0] += sway_max
+    return lo2, hi2

@@ -33,17 +33,22 @@ class SolveInfo(NamedTuple):
     residual: jnp.ndarray
 
 
-def make_operator(pr: Pairs, unknown, solid_or_fluid_j, coef: float, diag_extra):
+def make_operator(pr: Pairs, unknown, solid_or_fluid_j, coef: float, diag_extra, empty_zero=None, n0_lap: float = 0.0):
     """The matvec x -> A x and its diagonal.
 
     pr: pair geometry; unknown: (N,) bool; solid_or_fluid_j: (N, K) float mask of neighbours that
     enter the Laplacian (fluid and wall, not dummy); coef: 2D/(n0 lambda), 1/m^2;
-    diag_extra: () rho alpha / dt^2, 1/m^2 * (kg/m^3 / Pa) scaling. Returns (matvec, diag (N,)).
+    diag_extra: () rho alpha / dt^2, 1/m^2 * (kg/m^3 / Pa) scaling.  empty_zero: (N,) bool rows
+    whose missing support (empty space beyond the free surface) counts as P = 0 neighbours: their
+    diagonal is c max(sum_j W_ij, n0_lap) instead of c sum_j W_ij.  Returns (matvec, diag (N,)).
     """
     w = pr.w_lap * solid_or_fluid_j
     unk_f = unknown.astype(w.dtype)
     w_unk = w * gather(unk_f, pr.j)  # off-diagonal weights, only towards unknowns
-    diag = jnp.where(unknown, coef * jnp.sum(w, axis=1) + diag_extra, 1.0)
+    wsum = jnp.sum(w, axis=1)
+    if empty_zero is not None:
+        wsum = jnp.where(empty_zero, jnp.maximum(wsum, n0_lap), wsum)
+    diag = jnp.where(unknown, coef * wsum + diag_extra, 1.0)
 
     def matvec(x):
         off = coef * jnp.sum(w_unk * gather(x, pr.j), axis=1)

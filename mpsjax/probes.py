@@ -1,7 +1,9 @@
 """Observables recorded every step: wall pressure probes, the fluid front, water-level gauges,
 and the containment check.
 
-A probe is a point on a wall face, fixed in the tank frame.  It samples at a point moved
+A probe is a point on a wall face, fixed in the tank frame; every function here takes tank-frame
+positions (``mpsjax.motion.to_tank_frame`` of the inertial ones), so probes and gauges move with
+the tank.  It samples at a point moved
 ``probe.offset`` l0 into the fluid along the wall's inward normal, and reads the kernel-weighted
 (W with radius ``probe.radius`` l0), normalised average of the pressures of the chosen particles
 (fluid, or fluid and wet wall particles) around that point.  With no such particle within the
@@ -13,7 +15,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from .kernels import weight
-from .motion import to_tank_frame
 
 
 def sampling_points(cfg, extent: np.ndarray) -> np.ndarray:
@@ -34,11 +35,11 @@ def sampling_points(cfg, extent: np.ndarray) -> np.ndarray:
     return np.array(pts).reshape(len(pts), cfg.dim)
 
 
-def probe_pressures(r, p, consts, t, params, st, fluid, wet_wall):
-    """(P,) Pa: probe readings at time t. r: (N, D) m; p: (N,) Pa; fluid, wet_wall: (N,) bool."""
+def probe_pressures(rt, p, consts, st, fluid, wet_wall):
+    """(P,) Pa: probe readings. rt: (N, D) m, tank-frame positions (:func:`mpsjax.motion.to_tank_frame`);
+    p: (N,) Pa; fluid, wet_wall: (N,) bool."""
     if consts.probe_q.shape[0] == 0:
-        return jnp.zeros(0, r.dtype)
-    rt = to_tank_frame(r, t, params)
+        return jnp.zeros(0, rt.dtype)
     sel = fluid if st.probe_particles == "fluid" else (fluid | wet_wall)
     d = jnp.linalg.norm(rt[None, :, :] - consts.probe_q[:, None, :], axis=-1)  # (P, N)
     w = weight(d, st.probe_radius) * sel[None, :]
@@ -46,27 +47,26 @@ def probe_pressures(r, p, consts, t, params, st, fluid, wet_wall):
     return jnp.where(ws > 0, jnp.sum(w * p[None, :], axis=1) / jnp.where(ws > 0, ws, 1.0), 0.0)
 
 
-def front_position(r, fluid):
-    """() m: the largest x of any fluid particle (0 without fluid)."""
-    return jnp.max(jnp.where(fluid, r[:, 0], 0.0))
+def front_position(rt, fluid):
+    """() m: the largest tank-frame x of any fluid particle (0 without fluid). rt: (N, D) m."""
+    return jnp.max(jnp.where(fluid, rt[:, 0], 0.0))
 
 
-def gauge_levels(r, consts, t, params, st, fluid):
-    """(G,) m: water level at each gauge x (tank frame): top (centre + l0/2) of the highest fluid
+def gauge_levels(rt, consts, st, fluid):
+    """(G,) m: water level at each gauge x, measured in the tank frame (along the tank's vertical,
+    from its bottom): top (centre + l0/2) of the highest fluid
     particle closer than l0 to the gauge's vertical line (a band that always holds a particle
     column), 0 where there is none."""
     if consts.gauge_x.shape[0] == 0:
-        return jnp.zeros(0, r.dtype)
-    rt = to_tank_frame(r, t, params)
+        return jnp.zeros(0, rt.dtype)
     near = (jnp.abs(rt[None, :, 0] - consts.gauge_x[:, None]) < st.l0) & fluid[None, :]
     top = jnp.max(jnp.where(near, rt[None, :, -1], -jnp.inf), axis=1)
     return jnp.where(jnp.isfinite(top), top + 0.5 * st.l0, 0.0)
 
 
-def outside_tank(r, t, params, st):
-    """(N,) bool: position beyond a wall face of the tank (tank frame; no lid: no top face)."""
-    rt = to_tank_frame(r, t, params)
-    ext = jnp.asarray(st.extent, r.dtype)
+def outside_tank(rt, st):
+    """(N,) bool: tank-frame position rt (N, D), m, beyond a wall face of the tank (no lid: no top face)."""
+    ext = jnp.asarray(st.extent, rt.dtype)
     below = jnp.any(rt < 0.0, axis=1)
     above = rt > ext
     if not st.closed:

@@ -181,3 +181,10 @@ def build(cfg: Config) -> Scene:
     margin = (nw + nd + 2) * l0
     ref = kernels.reference(D, l0, cfg.solver.re_nd, cfg.solver.re_lap)
     return Scene(pos, kind, body, ext, -margin * np.ones(D), ext + margin, ref, nw, nd)
+
+
+def still_water_depth(cfg: Config) -> float:
+    """The scene's still-water depth, m: the number of fluid rows of the default fill times l0 (a
+    whole number of rows, so 0.30 for a 0.31 fill at l0 = 0.02).  Theory comparisons use this."""
+    z = fluid_sites(cfg)[:, -1]
+    return float(len(np.unique(np.round(z / cfg.l0 - 0.5).astype(int)))) * cfg.l0

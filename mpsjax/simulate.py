@@ -8,7 +8,10 @@ The one place that decides what is static and what is traced is :func:`split`:
   (gradient form, correction, clamping, collision, surface tests, CG tolerance and cap,
   precision), the neighbour capacity, probe averaging options.
 * Params (traced leaves, sweepable and differentiable): ``fluid.density``, ``fluid.viscosity``,
-  ``fluid.gravity``, ``solver.gamma``, ``solver.compressibility``.
+  ``fluid.gravity``, ``solver.gamma``, ``solver.compressibility``, and the motion's amplitudes,
+  frequency, phases, ramp time, duration and centre (``motion.*`` but ``kind``, which is static:
+  ``Static.moving``).  The neighbour grid covers the tank at any roll angle (it does not depend on
+  the traced amplitude) and at the configured sway amplitude.
 """
 from __future__ import annotations
 
@@ -24,8 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from . import io, neighbors, probes, scene as scene_mod
-from .config import Config, to_toml
+from . import io, motion as motion_mod, neighbors, probes, scene as scene_mod
+from .config import Config, motion_center, to_toml
 from .step import Consts, Observables, Params, State, Static, failed, make_step
 
 jax.config.update("jax_enable_x64", True)
@@ -53,7 +56,28 @@ def _static(cfg: Config, sc: scene_mod.Scene, spec: neighbors.NeighborSpec) -> S
         density_source=s.density_source, surface_fluid=s.surface_fluid, surface_wall=s.surface_wall, cg_tol=s.cg_tol, cg_max_iter=s.cg_max_iter,
         extent=tuple(float(e) for e in sc.extent), closed=cfg.tank.closed,
         shifting=s.shifting, shifting_max=s.shifting_max * l0,
-        probe_radius=cfg.probe.radius * l0, probe_particles=cfg.probe.particles, cfl_max=s.cfl_max)
+        probe_radius=cfg.probe.radius * l0, probe_particles=cfg.probe.particles, cfl_max=s.cfl_max,
+        moving=cfg.motion.kind != "none", laplacian_empty=s.laplacian_empty)
+
+
+def motion_params(cfg: Config, dtype=jnp.float64) -> motion_mod.MotionParams:
+    """Traced motion parameters of a config (angles in rad; amplitudes of absent parts 0)."""
+    m = cfg.motion
+    roll = math.radians(m.roll_amplitude) if m.kind in ("roll", "roll_sway") else 0.0
+    sway = m.sway_amplitude if m.kind in ("sway", "roll_sway") else 0.0
+    vals = (roll, sway, m.frequency, math.radians(m.roll_phase), math.radians(m.sway_phase), m.ramp_time, m.duration)
+    return motion_mod.MotionParams(*(jnp.asarray(v, dtype) for v in vals), jnp.asarray(motion_center(cfg), dtype))
+
+
+def grid_bounds(cfg: Config, sc: scene_mod.Scene):
+    """(lo, hi) (D,), m: the box the neighbour grid covers: the scene's box, widened to hold the
+    tank rolled to any angle about its centre and swayed by the configured amplitude."""
+    m = cfg.motion
+    if m.kind == "none":
+        return sc.grid_lo, sc.grid_hi
+    rolls = m.kind in ("roll", "roll_sway")
+    sway = m.sway_amplitude if m.kind in ("sway", "roll_sway") else 0.0
+    return motion_mod.reach((sc.grid_lo, sc.grid_hi), motion_center(cfg), math.pi if rolls else 0.0, sway)
 
 
 def split(cfg: Config, sc: scene_mod.Scene | None = None, spec: neighbors.NeighborSpec | None = None):
@@ -62,30 +86,34 @@ def split(cfg: Config, sc: scene_mod.Scene | None = None, spec: neighbors.Neighb
     dt = jnp.float64 if cfg.solver.precision == "float64" else jnp.float32
     active = sc.kind != scene_mod.INACTIVE
     if spec is None:
-        spec = neighbors.allocate(sc.pos, active, (cfg.solver.re_lap + cfg.solver.neighbor_skin) * cfg.l0,
-                                  sc.grid_lo, sc.grid_hi)
+        lo, hi = grid_bounds(cfg, sc)
+        spec = neighbors.allocate(sc.pos, active, (cfg.solver.re_lap + cfg.solver.neighbor_skin) * cfg.l0, lo, hi)
     st = _static(cfg, sc, spec)
     f = cfg.fluid
     params = Params(*(jnp.asarray(v, dt) for v in (f.density, f.viscosity, f.gravity, cfg.solver.gamma,
-                                                  cfg.solver.compressibility, 0.0)))
+                                                  cfg.solver.compressibility, 0.0)), motion_params(cfg, dt))
     q = probes.sampling_points(cfg, sc.extent)
     consts = Consts(jnp.asarray(sc.kind), jnp.asarray(sc.body), jnp.asarray(sc.pos, dt),
                     jnp.asarray(q, dt), jnp.asarray([g.x for g in cfg.gauges], dt))
     return st, params, consts, sc
 
 
-def init_state(st: Static, consts: Consts) -> State:
-    """Particles at their lattice sites, at rest, zero pressure, t = 0."""
+def init_state(st: Static, consts: Consts, params: Params | None = None, t0: float = 0.0) -> State:
+    """Particles at their lattice sites carried by the tank's pose at t = 0 (identity unless a
+    phase tilts it), fluid at rest, zero pressure, time t0 (< 0: a relaxed start runs first)."""
     pos = consts.rest
+    if st.moving and params is not None:
+        pos = motion_mod.pose(pos, jnp.zeros((), pos.dtype), params.motion)
     nbr = neighbors.build(st.spec, pos, consts.kind != scene_mod.INACTIVE)
-    z = jnp.zeros((), pos.dtype)
+    z = jnp.asarray(t0, pos.dtype)
     return State(pos, jnp.zeros_like(pos), jnp.zeros(pos.shape[0], pos.dtype), z, jnp.int32(0), nbr)
 
 
 def prepare(cfg: Config) -> Prepared:
     """Scene, split and initial state of a config."""
     st, params, consts, sc = split(cfg)
-    return Prepared(cfg, sc, st, params, consts, init_state(st, consts))
+    t0 = -int(round(cfg.run.settle_time / cfg.solver.dt)) * cfg.solver.dt
+    return Prepared(cfg, sc, st, params, consts, init_state(st, consts, params, t0))
 
 
 def make_chunk(st: Static, length: int):
@@ -168,6 +196,23 @@ def _failure_message(kind: str, step: int, t: float, obs_i: dict, st: Static) ->
     return f"unstable at step {step} (t = {t:.4f} s): {what}; try {hint}"
 
 
+def snapshot_steps(cfg: Config, n_total: int, m: int) -> list[int]:
+    """Sorted step numbers (multiples of the output interval's m steps, in [0, n_total]) at which
+    particle snapshots are written: run.snapshot_times, rounded to the nearest output-interval
+    boundary, and every run.snapshot_interval."""
+    dt = cfg.solver.dt
+    ks = {int(round(t / (m * dt))) * m for t in cfg.run.snapshot_times}
+    if cfg.run.snapshot_interval > 0:
+        every = max(m, int(round(cfg.run.snapshot_interval / (m * dt))) * m)
+        ks |= set(range(0, n_total + 1, every))
+    return sorted(k for k in ks if 0 <= k <= n_total)
+
+
+def _write_snapshot(snaps, state: State, consts: Consts, t: float) -> None:
+    pos, vel, p = (np.asarray(a) for a in jax.device_get((state.pos, state.vel, state.p)))
+    snaps.write(t, pos, vel, p, np.asarray(consts.kind))
+
+
 def _regrow(st: Static, state: State, consts: Consts, params: Params, obs: Observables, chunk_len: int):
     """Neighbour overflow in a chunk: a larger spec, the state's list rebuilt with it, and the chunk
     compiled for it. Returns (static, state, compiled chunk, compile seconds)."""
@@ -196,7 +241,7 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
     chunk_len = m * math.ceil(chunk_len / m)
     names = [p.name for p in cfg.probes]
     gnames = [g.name for g in cfg.gauges]
-    writer = io.SeriesWriter(os.path.join(out_dir, "series.csv"), ["time", *names, "front_x", *gnames])
+    writer = io.SeriesWriter(os.path.join(out_dir, "series.csv"), ["time", *names, "front_x", *gnames, "max_speed", "cg_iters", "n_surface"])
     counts = prep.scene.counts()
     n_active = counts["fluid"] + counts["wall"] + counts["dummy"]
 
@@ -218,17 +263,22 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
     settle_s = time.perf_counter() - settle_s
     bar = Progress(cfg.run.end_time, cfg.run.progress if progress is None else progress)
     stats = dict(cg_sum=0, cg_max=0, cfl=0.0, res=0.0, raw_peak=np.full(len(names), -np.inf), escaped=0,
-                 steps=0, speed=0.0, realloc=0)
+                 steps=0, speed=0.0, realloc=0, noise_sq=np.zeros(len(names)), noise_n=0)
     series_peak = np.full(len(names), -np.inf)
     status, message = "ok", "finished"
     run_s = 0.0
     step0 = 0
+    snap_steps = snapshot_steps(cfg, n_total, m)
+    snaps = io.SnapshotWriter(out_dir, cfg.dim) if snap_steps else None
+    if snaps is not None and snap_steps[0] == 0:
+        _write_snapshot(snaps, state, consts, 0.0)
     while step0 < n_total:
+        stop = next((k for k in snap_steps if k > step0), n_total)
         t_chunk = time.perf_counter()
-        new_state, obs = fn(state, params, consts, jnp.int32(n_total))
+        new_state, obs = fn(state, params, consts, jnp.int32(stop))
         obs = jax.device_get(obs)
         run_s += time.perf_counter() - t_chunk
-        n_valid = min(chunk_len, n_total - step0)
+        n_valid = min(chunk_len, stop - step0)
         obs = Observables(*(np.asarray(a)[:n_valid] for a in obs))
         if obs.overflow.any():  # re-allocate the neighbour list with more room and redo the chunk
             st, state, fn, c_s = _regrow(st, state, consts, params, obs, chunk_len)
@@ -243,8 +293,12 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
             sl = slice(k * m, min((k + 1) * m, n_ok))
             t_mid = (step0 + (sl.start + sl.stop) / 2) * dt
             pr = obs.probes[sl].mean(axis=0)
-            series_peak = np.maximum(series_peak, pr) if len(names) else series_peak
-            rows.append([t_mid, *pr, obs.front_x[sl].mean(), *obs.gauges[sl].mean(axis=0)])
+            if len(names) and t_mid >= cfg.run.peak_after:
+                series_peak = np.maximum(series_peak, pr)
+                stats["noise_sq"] += ((obs.probes[sl] - pr) ** 2).sum(axis=0)
+                stats["noise_n"] += sl.stop - sl.start
+            rows.append([t_mid, *pr, obs.front_x[sl].mean(), *obs.gauges[sl].mean(axis=0),
+                         obs.max_speed[sl].max(), obs.cg_iters[sl].mean(), obs.n_surface[sl].mean()])
         writer.rows(rows)
         good = slice(0, n_ok)
         if n_ok:
@@ -254,8 +308,10 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
             stats["res"] = max(stats["res"], float(obs.cg_residual[good].max()))
             stats["escaped"] = max(stats["escaped"], int(obs.escaped[good].max()))
             stats["speed"] = float(obs.max_speed[n_ok - 1])
-            if len(names):
-                stats["raw_peak"] = np.maximum(stats["raw_peak"], obs.probes[good].max(axis=0))
+            t_steps = (step0 + 1 + np.arange(n_ok)) * dt
+            late = t_steps >= cfg.run.peak_after
+            if len(names) and late.any():
+                stats["raw_peak"] = np.maximum(stats["raw_peak"], obs.probes[good][late].max(axis=0))
         stats["steps"] += n_ok
         if bad.any():
             i = n_ok
@@ -265,6 +321,8 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
             break
         state = new_state
         step0 += n_valid
+        if snaps is not None and step0 in snap_steps:
+            _write_snapshot(snaps, state, consts, step0 * dt)
         bar.update(step0 * dt, step0 / max(run_s, 1e-9))
     bar.close()
     writer.close()
@@ -275,6 +333,10 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
         "peaks": {n: float(v) for n, v in zip(names, series_peak)},
         "peaks_raw": {n: float(v) for n, v in zip(names, stats["raw_peak"])},
         "peak_filter": f"mean over each output interval of {m} steps ({m * dt:g} s); raw = per-step maximum",
+        "peak_after_s": cfg.run.peak_after,
+        "probe_noise_rms": {n: float(np.sqrt(v / max(stats["noise_n"], 1))) for n, v in zip(names, stats["noise_sq"])},
+        "probe_noise_note": "rms of the per-step probe values about their output-interval mean (step-to-step noise), Pa",
+        "snapshots": [os.path.relpath(f, out_dir) for _, f in snaps.files] if snaps is not None else [],
         "escaped_particles": stats["escaped"],
         "particles": counts,
         "steps": steps,

@@ -57,12 +57,15 @@ class Static(NamedTuple):
     probe_radius: float
     probe_particles: str
     cfl_max: float
+    moving: bool
+    laplacian_empty: str
 
 
 class Params(NamedTuple):
     """Traced physical numbers (scalars): density kg/m^3, viscosity m^2/s, gravity m/s^2,
     gamma (source-term weight), compressibility Pa^-1, damping (fraction of fluid velocity
-    removed per step: 0 in a run, > 0 only in the relaxed start)."""
+    removed per step: 0 in a run, > 0 only in the relaxed start); motion: the tank's prescribed
+    motion (amplitudes, frequency, phases, ramp, centre; read only when Static.moving)."""
 
     density: jnp.ndarray
     viscosity: jnp.ndarray
@@ -70,6 +73,7 @@ class Params(NamedTuple):
     gamma: jnp.ndarray
     compressibility: jnp.ndarray
     damping: jnp.ndarray
+    motion: motion.MotionParams
 
 
 class Consts(NamedTuple):
@@ -153,6 +157,19 @@ def shift(pr: ops.Pairs, fvec, surface, fluid, coef: float, max_shift: float, l0
     return jnp.where(fluid[:, None], dr, 0.0)
 
 
+def wall_extrapolated_pressure(pr: ops.Pairs, p, fluid_j, rho, g, a_wall):
+    """(N,) Pa: for each particle, the pressure extrapolated from its fluid neighbours (within
+    re_nd) with the hydrostatic and wall-acceleration correction (Adami, Hu & Adams 2012, J. Comput.
+    Phys. 231, eq. 27): P_w = sum_f W (P_f + rho (g - a_w) . (r_w - r_f)) / sum_f W, 0 with no fluid
+    neighbour, never negative.  p: (N,) Pa; fluid_j: (N, K) bool; g: (D,) m/s^2; a_wall: (N, D)."""
+    w = pr.w_nd * fluid_j
+    ws = jnp.sum(w, axis=1)
+    # pr.rij = r_j - r_i, so r_w - r_f = -rij
+    hyd = rho * jnp.sum((g[None, None, :] - a_wall[:, None, :]) * (-pr.rij), axis=-1)
+    num = jnp.sum(w * (ops.gather(p, pr.j) + hyd), axis=1)
+    return jnp.where(ws > 0, jnp.maximum(num / jnp.where(ws > 0, ws, 1.0), 0.0), 0.0)
+
+
 def free_surface(fvec, n_star, fluid, wall, st: Static):
     """(N,) bool free-surface (Dirichlet, P = 0) flags from the surface vector F (N, D) and n* (N,).
 
@@ -183,6 +200,7 @@ def make_step(st: Static):
         active = kind != INACTIVE
         rho, nu = params.density, params.viscosity
         g = gravity_vector(D, params.gravity, state.pos.dtype)
+        mp = params.motion if st.moving else None
 
         # 1. explicit part (viscosity, gravity) at r^n, with last step's neighbour table
         pr0 = ops.pairs(state.pos, state.nbr.idx, st.re_nd, st.re_lap)
@@ -192,7 +210,7 @@ def make_step(st: Static):
 
         # 2. solids follow their prescribed motion at t + dt
         t1 = state.t + dt
-        s_pos, s_vel = motion.solid_state(consts.rest, t1, params)
+        s_pos, s_vel = motion.solid_state(consts.rest, t1, mp)
         r_star = jnp.where(solid[:, None], s_pos, r_star)
         u_star = jnp.where(solid[:, None], s_vel, u_star)
 
@@ -222,7 +240,9 @@ def make_step(st: Static):
         src = (1.0 - gamma) * rho / dt * div - gamma * rho / dt**2 * dn / ref.n0_nd
         b = jnp.where(unknown, -src, 0.0)
         fw_j = (fluid_j | wall_j).astype(state.pos.dtype)
-        matvec, diag = ppe.make_operator(pr, unknown, fw_j, ref.lap_coef, rho * params.compressibility / dt**2)
+        empty_zero = fluid if st.laplacian_empty == "zero" else None
+        matvec, diag = ppe.make_operator(pr, unknown, fw_j, ref.lap_coef, rho * params.compressibility / dt**2,
+                                         empty_zero, ref.n0_lap)
         x0 = jnp.where(unknown, state.p, 0.0)
         p, info = ppe.solve(matvec, b, x0, diag, st.cg_tol, st.cg_max_iter)
         p = jnp.where(unknown, p, 0.0)
@@ -233,6 +253,10 @@ def make_step(st: Static):
         if st.wall_pressure == "excluded":
             gmask = fluid_j
             p_g = p
+        elif st.wall_pressure == "extrapolated":
+            gmask = fluid_j | wall_j
+            a_w = motion.solid_accel(consts.rest, t1, mp)
+            p_g = jnp.where(wall, wall_extrapolated_pressure(pr, p, fluid_j, rho, g, a_w), p)
         else:
             gmask = fluid_j | wall_j
             p_g = jnp.where(wall & (st.wall_pressure == "zero"), 0.0, p)
@@ -255,10 +279,11 @@ def make_step(st: Static):
         speed = jnp.where(fluid, jnp.linalg.norm(u_new, axis=1), 0.0)
         max_speed = jnp.max(speed)
         cfl = max_speed * dt / st.l0
-        obs_p = probes.probe_pressures(r_new, p, consts, t1, params, st, fluid, wall & unknown)
-        gauges = probes.gauge_levels(r_new, consts, t1, params, st, fluid)
-        front = probes.front_position(r_new, fluid)
-        out = probes.outside_tank(r_new, t1, params, st) & fluid
+        rt = motion.to_tank_frame(r_new, t1, mp)
+        obs_p = probes.probe_pressures(rt, p, consts, st, fluid, wall & unknown)
+        gauges = probes.gauge_levels(rt, consts, st, fluid)
+        front = probes.front_position(rt, fluid)
+        out = probes.outside_tank(rt, st) & fluid
         escaped = jnp.sum(out).astype(jnp.int32)
         finite_r = jnp.all(jnp.isfinite(r_new), axis=1)
         bad = out | ~finite_r

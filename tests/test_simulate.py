@@ -50,7 +50,9 @@ def test_hydrostatic_2d_pressure_and_rest(hydrostatic_2d):
 
 def test_hydrostatic_2d_at_rest_coarse(tmp_path):
     """Still water at l0 = 0.02 (15 rows, 0.30 m deep), 0.2 s relaxed start then 1 s: largest fluid
-    speed below 1 cm/s at the end, P1 within 3 % of rho g (0.30 - 0.06), nothing beyond a wall."""
+    speed below 1 cm/s at the end, P1 within 3 % of rho g (0.30 - l0/2 - 0.06), nothing beyond a
+    wall.  (P = 0 sits on the top row's centres, l0/2 below the lattice surface: at this resolution
+    that offset alone is 4 % of rho g d; measured -3.3 % of rho g d, +0.9 % of the offset value.)"""
     cfg = config.load(os.path.join(CONFIGS, "hydrostatic.toml"), {"l0": 0.02, "tank.fill_depth": 0.30,
                                                                   "gauges.0.name": "G_mid", "gauges.0.x": 0.46})
     s = simulate.run(cfg, str(tmp_path), progress=False)
@@ -59,18 +61,18 @@ def test_hydrostatic_2d_at_rest_coarse(tmp_path):
     d = read_series(str(tmp_path / "series.csv"))
     t = np.array(d["time"])
     p1 = np.mean(np.array(d["P1"])[t > 0.8])
-    assert abs(p1 / (RHO_G * 0.24) - 1) < 0.03, p1
+    assert abs(p1 / (RHO_G * (0.24 - 0.01)) - 1) < 0.03, p1
     # the water-level gauge reads the still-water depth (top of the highest particle) within l0/2
     assert np.abs(np.array(d["G_mid"]) - 0.30).max() < 0.01
 
 
 def test_outputs_and_summary_keys(hydrostatic_2d):
-    """series.csv has time, one column per probe and front_x; summary.json the documented keys;
+    """series.csv has time, one column per probe, front_x, max_speed (largest of the interval), cg_iters and n_surface (fluid free-surface particles; means); summary.json the documented keys;
     config.toml is the resolved config and reloads to the same Config."""
     code, out = hydrostatic_2d
     with open(out / "series.csv") as fh:
         header = next(csv.reader(fh))
-    assert header == ["time", "P1", "P2", "front_x"]
+    assert header == ["time", "P1", "P2", "front_x", "max_speed", "cg_iters", "n_surface"]
     s = json.load(open(out / "summary.json"))
     for k in ("status", "peaks", "peaks_raw", "escaped_particles", "particles", "steps", "wall_time_s",
               "compile_time_s", "particle_steps_per_s", "cg_iterations", "worst_cfl", "worst_residual"):

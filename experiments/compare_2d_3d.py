@@ -1,0 +1,68 @@
+"""2-D against 3-D: Case 1 of the study (8-degree roll at omega = 4 rad/s, no baffle) run from the
+same config in 2-D and with `dim = 3` (the full 0.46 m width) at the same l0, compared by the peak
+P1 and P2 (t >= 0.1 s: the impulsive start left out) and by the rms difference of the two series.
+
+    python experiments/compare_2d_3d.py --l0 0.046 --end-time 3.0
+
+Writes experiments/results/compare_2d_3d.{md,png} and the runs under /tmp/mpsjax_2d3d/.
+The roll axis is parallel to the width, so the 3-D flow is 2-D as long as nothing breaks the
+symmetry across the width: agreement here is what justifies the 2-D default.
+"""
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+from mpsjax import config, io, plot, simulate  # noqa: E402
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--l0", type=float, default=0.046)
+    ap.add_argument("--end-time", type=float, default=3.0)
+    ap.add_argument("--dt", type=float, default=1e-3)
+    ap.add_argument("--case", default="study_case1")
+    ap.add_argument("--work", default="/tmp/mpsjax_2d3d")
+    ap.add_argument("--out", default=str(ROOT / "experiments" / "results"))
+    a = ap.parse_args(argv)
+    simulate.enable_compilation_cache()
+    res, series = {}, {}
+    for dim in (2, 3):
+        cfg = config.load(str(ROOT / "configs" / f"{a.case}.toml"),
+                          {"dim": dim, "l0": a.l0, "run.end_time": a.end_time, "solver.dt": a.dt, "run.progress": False})
+        out = f"{a.work}/{dim}d"
+        res[dim] = simulate.run(cfg, out)
+        series[dim] = {k: np.asarray(v) for k, v in io.read_series(f"{out}/series.csv").items()}
+        print(dim, res[dim]["status"], res[dim]["peaks"], f"{res[dim]['wall_time_s']:.0f} s", flush=True)
+    md = [f"Case `{a.case}`, l0 = {a.l0}, Δt = {a.dt}, {a.end_time} s; peaks of the 5 ms box-filtered series for t ≥ 0.1 s.", "",
+          "| probe | peak 2-D (Pa) | peak 3-D (Pa) | 3-D vs 2-D | rms difference of the series (Pa) | rms of the 2-D series about its mean (Pa) |",
+          "| --- | --- | --- | --- | --- | --- |"]
+    n = min(len(series[2]["time"]), len(series[3]["time"]))
+    for p in ("P1", "P2"):
+        a2, a3 = res[2]["peaks"][p], res[3]["peaks"][p]
+        d = series[3][p][:n] - series[2][p][:n]
+        md.append(f"| {p} | {a2:.0f} | {a3:.0f} | {100 * (a3 / a2 - 1):+.1f} % | {np.sqrt(np.mean(d ** 2)):.0f} | {np.std(series[2][p][:n]):.0f} |")
+    md += ["", "| run | particles | steps | wall (s) | particle-steps/s | CG mean / max | escaped |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for dim in (2, 3):
+        s = res[dim]
+        npart = sum(v for k, v in s["particles"].items() if k != "inactive")
+        md.append(f"| {dim}-D | {npart} | {s['steps']} | {s['wall_time_s']:.0f} | {s['particle_steps_per_s']:.3g} | "
+                  f"{s['cg_iterations']['mean']:.0f} / {s['cg_iterations']['max']} | {s['escaped_particles']} |")
+    out = pathlib.Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "compare_2d_3d.md").write_text("\n".join(md) + "\n")
+    plot.time_histories([("2-D", series[2]), ("3-D (probes at mid-width)", series[3])], ["P1", "P2"],
+                        str(out / "compare_2d_3d.png"), title=f"{a.case}: 2-D against 3-D, l0 = {a.l0}",
+                        filter_note="5 ms box-filter means")
+    print("\n".join(md))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
