@@ -42,7 +42,6 @@ VARIANTS = {
     "D default with Koshizuka (Pj-Pmin) gradient": {"solver.gradient": "min", "solver.gradient_correction": False, "solver.wall_pressure_in_gradient": "solved"},
     "E default without shifting": {"solver.shifting": 0.0},
     "F default with the Laplacian ignoring empty support": {"solver.laplacian_empty": "ignore"},
-    "G default with wall pressure extrapolated (Adami 2012)": {"solver.wall_pressure_in_gradient": "extrapolated"},
 }
 
 
@@ -51,7 +50,7 @@ def main(argv=None):
     ap.add_argument("--l0", type=float, default=0.02)
     ap.add_argument("--end-time", type=float, default=1.0)
     ap.add_argument("--precision", default="float64")
-    ap.add_argument("--only", nargs="*", default=None, help="row labels to run (the text before the first space: 1 .. 10, A .. G)")
+    ap.add_argument("--only", nargs="*", default=None, help="row labels to run (the text before the first space: 1 .. 10, A .. F)")
     ap.add_argument("--out", default="experiments/results/stability_scan.csv")
     a = ap.parse_args(argv)
     simulate.enable_compilation_cache()

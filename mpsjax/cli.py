@@ -1,7 +1,8 @@
-"""Command line: ``mpsjax run CONFIG --out DIR [--set KEY=VALUE ...]`` and ``mpsjax bench``.
+"""Command line: ``mpsjax run CONFIG --out DIR [--set KEY=VALUE ...] [--resume]`` and ``mpsjax bench``.
 
-Exit codes: 0 ok, 2 bad input (one line naming the key, the value and what is allowed),
-3 unstable run (the summary's message says what failed, where, and what to try).
+Exit codes: 0 ok, 2 bad input (one line naming the key, the value and what is allowed; also a
+run that would not fit in memory, or a --resume whose config differs from DIR's), 3 unstable run
+(the summary's message says what failed, where, and what to try).
 """
 from __future__ import annotations
 
@@ -20,6 +21,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a dotted key with a TOML value, e.g. --set solver.dt=2.5e-4")
     r.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    r.add_argument("--resume", action="store_true",
+                   help="continue DIR's run from its latest checkpoint (DIR/config.toml must equal the resolved "
+                        "config); with no checkpoint, start from scratch")
     b = sub.add_parser("bench", help="benchmark the step (see experiments/bench.py)")
     b.add_argument("--config", default=None, help="scene (default configs/hydrostatic.toml)")
     b.add_argument("--out", default="experiments/results/bench.csv", help="CSV file for the table")
@@ -56,7 +60,11 @@ def main(argv=None) -> int:
         from .bench import main as bench_main
 
         return bench_main(args)
-    summary = simulate.run(cfg, args.out, progress=False if args.no_progress else None)
+    try:
+        summary = simulate.run(cfg, args.out, progress=False if args.no_progress else None, resume=args.resume)
+    except ConfigError as e:  # memory refusal, or --resume against a different config
+        print(f"mpsjax: error: {e}", file=sys.stderr)
+        return 2
     if summary["status"] != "ok":
         print(f"mpsjax: {summary['message']}", file=sys.stderr)
         return 3

@@ -80,8 +80,8 @@ SECTIONS: dict[str, dict[str, F]] = {
         "precision": F("str", "float64", "floating-point precision of the particle state", choices=("float32", "float64")),
         "gradient": F("str", "diff", "pressure-gradient pair term: 'sum' (P_j+P_i), 'min' (P_j-min P), 'diff' (P_j-P_i), 'cmps' (P_i+P_j-Pmin_i-Pmin_j)", choices=("sum", "min", "diff", "cmps")),
         "gradient_correction": F("bool", True, "multiply the gradient by the corrective matrix (exact for linear fields)"),
-        "wall_pressure_in_gradient": F("str", "excluded", "pressure wall particles contribute to the fluid gradient: solved, zero, excluded, 'repulsive' (solved, pair term max(P_j - P_i, 0): walls push, never pull), or 'extrapolated' from the fluid with the hydrostatic and wall-acceleration term (Adami et al. 2012)", choices=("solved", "zero", "excluded", "repulsive", "extrapolated")),
-        "laplacian_empty": F("str", "zero", "pressure Laplacian of a fluid particle whose support is cut by the free surface: 'ignore' the missing neighbours (sum over the particles there), or count the empty space as P = 0 ('zero': diagonal from n0)", choices=("ignore", "zero")),
+        "wall_pressure_in_gradient": F("str", "excluded", "pressure wall particles contribute to the fluid gradient: solved, zero, excluded, 'repulsive' (solved, pair term max(P_j - P_i, 0): walls push, never pull)", choices=("solved", "zero", "excluded", "repulsive")),
+        "laplacian_empty": F("str", "zero", "pressure Laplacian of a fluid particle whose support is cut by the free surface: 'ignore' the missing neighbours (sum over the particles there), or count the empty space as P = 0 ('zero': the diagonal gains n0 minus the weights of all neighbours, dummies included)", choices=("ignore", "zero")),
         "clamp_negative": F("bool", True, "set negative pressures to zero after the solve"),
         "compressibility": _num("float", 0.0, "alpha, Pa^-1: adds rho*alpha/dt^2 to the diagonal (0: incompressible)", lo=0.0, hi=1e-6),
         "collision": F("bool", True, "collision (anti-penetration) model for close fluid pairs"),
@@ -121,6 +121,10 @@ SECTIONS: dict[str, dict[str, F]] = {
         "peak_after": _num("float", 0.0, "reported peaks (summary.json) are over t >= this, s (e.g. to leave out an impulsive start)", lo=0.0, hi=1e4),
         "snapshot_times": F("list", (), "times, s, of particle snapshots (ParaView .vtp files indexed by snapshots.pvd); each is taken at the nearest output-interval boundary"),
         "snapshot_interval": _num("float", 0.0, "a snapshot every this many seconds as well, s (0: none)", lo=0.0, hi=1e4),
+        "checkpoint_every": _num("float", 0.0, "simulated time between checkpoints (DIR/checkpoints, for --resume), s, taken at the first chunk boundary past each multiple (0: every 100 output intervals); one is also taken at the end", lo=0.0, hi=1e4),
+        "checkpoint_wall": _num("float", 0.0, "also a checkpoint at the first chunk boundary after this much wall time since the last one, s (0: off)", lo=0.0, hi=1e6),
+        "checkpoint_keep": _num("int", 3, "checkpoints kept (older ones are deleted; 0: no checkpoints, so no --resume)", lo=0, hi=1000),
+        "memory_limit": _num("float", 0.0, "memory the run may use, GB: a run whose estimated working set is larger is refused before compiling (0: the device's free memory, or the host's available memory on CPU)", lo=0.0, hi=1e6),
     },
 }
 
@@ -213,7 +217,13 @@ def _describe(f: F) -> str:
 
 
 def _is_num(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    # an int beyond float range (TOML ints are unbounded) would overflow float(v) later
+    return abs(v) <= _FLOAT_MAX if isinstance(v, int) else math.isfinite(v)
+
+
+_FLOAT_MAX = 1.7976931348623157e308
 
 
 def _check(key: str, f: F, v: Any) -> Any:

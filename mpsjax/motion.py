@@ -94,14 +94,6 @@ def solid_state(rest, t, mp: MotionParams | None):
     return jax.jvp(lambda tt: pose(rest, tt, mp), (t,), (jnp.ones_like(t),))
 
 
-def solid_accel(rest, t, mp: MotionParams | None):
-    """Accelerations (N, D), m/s^2, at time t (s) of points with tank-frame positions ``rest``."""
-    if mp is None:
-        return jnp.zeros_like(rest)
-    t = jnp.asarray(t, rest.dtype)
-    return jax.jvp(lambda tt: solid_state(rest, tt, mp)[1], (t,), (jnp.ones_like(t),))[1]
-
-
 def to_tank_frame(pos, t, mp: MotionParams | None):
     """Inertial positions (N, D), m -> tank-frame positions at time t (the inverse of pose)."""
     if mp is None:

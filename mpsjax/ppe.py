@@ -39,15 +39,18 @@ def make_operator(pr: Pairs, unknown, solid_or_fluid_j, coef: float, diag_extra,
     pr: pair geometry; unknown: (N,) bool; solid_or_fluid_j: (N, K) float mask of neighbours that
     enter the Laplacian (fluid and wall, not dummy); coef: 2D/(n0 lambda), 1/m^2;
     diag_extra: () rho alpha / dt^2, 1/m^2 * (kg/m^3 / Pa) scaling.  empty_zero: (N,) bool rows
-    whose missing support (empty space beyond the free surface) counts as P = 0 neighbours: their
-    diagonal is c max(sum_j W_ij, n0_lap) instead of c sum_j W_ij.  Returns (matvec, diag (N,)).
+    whose empty support (space with no particle of any kind: beyond the free surface) counts as
+    P = 0 neighbours: their diagonal gains c max(n0_lap - sum_j W_ij over *all* neighbours, 0).
+    Dummy neighbours are particles, not empty space: they stay out of both sums (a no-flux
+    boundary, as without the option).  Returns (matvec, diag (N,)).
     """
     w = pr.w_lap * solid_or_fluid_j
     unk_f = unknown.astype(w.dtype)
     w_unk = w * gather(unk_f, pr.j)  # off-diagonal weights, only towards unknowns
     wsum = jnp.sum(w, axis=1)
     if empty_zero is not None:
-        wsum = jnp.where(empty_zero, jnp.maximum(wsum, n0_lap), wsum)
+        empty = jnp.maximum(n0_lap - jnp.sum(pr.w_lap, axis=1), 0.0)
+        wsum = jnp.where(empty_zero, wsum + empty, wsum)
     diag = jnp.where(unknown, coef * wsum + diag_extra, 1.0)
 
     def matvec(x):

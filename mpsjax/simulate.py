@@ -15,6 +15,7 @@ The one place that decides what is static and what is traced is :func:`split`:
 """
 from __future__ import annotations
 
+import copy
 import functools
 import math
 import os
@@ -28,7 +29,7 @@ import numpy as np
 from jax import lax
 
 from . import io, motion as motion_mod, neighbors, probes, scene as scene_mod
-from .config import Config, motion_center, to_toml
+from .config import Config, ConfigError, motion_center, to_toml
 from .step import Consts, Observables, Params, State, Static, failed, make_step
 
 jax.config.update("jax_enable_x64", True)
@@ -223,17 +224,96 @@ def _regrow(st: Static, state: State, consts: Consts, params: Params, obs: Obser
     return st, state, fn, c_s
 
 
-def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
-    """Run a config to run.end_time, writing DIR/series.csv, DIR/summary.json, DIR/config.toml.
+def _note(text: str) -> None:
+    sys.stderr.write(f"mpsjax: {text}\n")
+    sys.stderr.flush()
+
+
+def memory_estimate(n: int, k: int, d: int, itemsize: int, spec: neighbors.NeighborSpec | None = None) -> int:
+    """Bytes of a step's working set with n particle slots, neighbour capacity k, dimension d and
+    itemsize-byte floats, counted generously: the state (positions, velocities, pressure, the
+    (n, k) neighbour list; twice, as the scan's carry in and out), the constants, ~20 (n, k) and
+    ~4 (n, k, d) pair arrays the step materialises (kernel weights, distances, offsets, gradient
+    and Laplacian terms), ~30 (n, d) per-particle arrays (CG vectors, temporaries) and the cell grid."""
+    nk = n * k
+    state = 2 * (2 * n * d * itemsize + n * itemsize + nk * 4 + n * 4)
+    consts = 2 * n * 4 + n * d * itemsize
+    pairs = 20 * nk * itemsize + 4 * nk * d * itemsize + 2 * nk * 4
+    particles = 30 * n * d * itemsize
+    grid = 2 * 4 * math.prod(spec.n_cells) * spec.cell_capacity if spec is not None else 0
+    return int(state + consts + pairs + particles + grid)
+
+
+def available_memory(limit_gb: float = 0.0) -> tuple[int | None, str]:
+    """(bytes, where from) a run may use: ``limit_gb`` GB when > 0; else the free memory of JAX's
+    first device when it reports one (GPU: bytes_limit - bytes_in_use); else the host's
+    MemAvailable (/proc/meminfo) or available physical pages; (None, ...) when nothing is known."""
+    if limit_gb > 0:
+        return int(limit_gb * 1e9), "run.memory_limit"
+    try:
+        ms = jax.devices()[0].memory_stats()
+    except Exception:  # some backends do not implement it
+        ms = None
+    if ms and "bytes_limit" in ms:
+        return int(ms["bytes_limit"]) - int(ms.get("bytes_in_use", 0)), f"free memory of {jax.devices()[0].device_kind}"
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024, "host MemAvailable"
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"), "host available pages"
+    except (ValueError, OSError, AttributeError):
+        return None, "unknown"
+
+
+def _check_memory(cfg: Config, st: Static, consts: Consts) -> tuple[int, int | None]:
+    """(estimate, available) bytes; ConfigError (exit code 2) when the estimate does not fit."""
+    n, d = consts.rest.shape
+    itemsize = np.dtype(consts.rest.dtype).itemsize
+    est = memory_estimate(n, st.spec.capacity, d, itemsize, st.spec)
+    avail, source = available_memory(cfg.run.memory_limit)
+    if avail is not None and est > avail:
+        key, val = ("run.memory_limit", cfg.run.memory_limit) if cfg.run.memory_limit > 0 else ("l0", cfg.l0)
+        raise ConfigError(key, val, f"{n} particles x neighbour capacity {st.spec.capacity} ({d}-D, {cfg.solver.precision}) "
+                                    f"need an estimated {est} bytes ({est / 1e9:.3g} GB) but {avail} bytes ({avail / 1e9:.3g} GB) "
+                                    f"are available ({source}); use a coarser l0, a smaller scene, float32, or set run.memory_limit")
+    return est, avail
+
+
+def _write_failure(path: str, state: State, consts: Consts, bad_index: int, t: float) -> None:
+    """The state at the last good chunk boundary as a .vtp (active particles): velocity, pressure,
+    kind, flagged (int8, 1 at the failing step's first offending particle) and index (the
+    particle's index in the simulation's arrays)."""
+    pos, vel, p = (np.asarray(a) for a in jax.device_get((state.pos, state.vel, state.p)))
+    kind = np.asarray(consts.kind)
+    flagged = np.zeros(kind.shape[0], np.int8)
+    if 0 <= bad_index < kind.shape[0]:
+        flagged[bad_index] = 1
+    keep = kind != scene_mod.INACTIVE
+    io.write_vtp(path, pos[keep], {"velocity": vel[keep], "pressure": p[keep], "kind": kind[keep].astype(np.int8),
+                                   "flagged": flagged[keep], "index": np.nonzero(keep)[0].astype(np.int32)}, time=t)
+
+
+def run(cfg: Config, out_dir: str, progress: bool | None = None, resume: bool = False) -> dict:
+    """Run a config to run.end_time, writing DIR/series.csv, DIR/summary.json, DIR/config.toml and
+    checkpoints in DIR/checkpoints (see :mod:`mpsjax.checkpoint`).
 
     Returns the summary dict. Stops early (status 'unstable') at the first failed step and keeps
-    everything written up to the last complete output interval before it.
+    everything written up to the last complete output interval before it; the state at the start
+    of the failing chunk (the last good one) goes to DIR/failure.vtp and to a checkpoint.
+
+    resume: continue from DIR's latest checkpoint (DIR/config.toml must be ``cfg``, else
+    ConfigError): series.csv is cut back to the rows written at the checkpoint, snapshots after
+    it are dropped from the index, the relaxed start is skipped.  With no checkpoint the run
+    starts from scratch (and says so on stderr).  Without ``resume`` old checkpoints are removed.
+    Raises ConfigError before compiling when the estimated memory does not fit (run.memory_limit).
     """
-    os.makedirs(out_dir, exist_ok=True)
-    io.write_text_atomic(os.path.join(out_dir, "config.toml"), to_toml(cfg))
+    from . import checkpoint as ckpt
+
     wall0 = time.perf_counter()
-    prep = prepare(cfg)
-    st, params, consts, state = prep.static, prep.params, prep.consts, prep.state
     dt = cfg.solver.dt
     n_total = int(round(cfg.run.end_time / dt))
     m = max(1, int(round(cfg.run.output_interval / dt)))
@@ -241,37 +321,103 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
     chunk_len = m * math.ceil(chunk_len / m)
     names = [p.name for p in cfg.probes]
     gnames = [g.name for g in cfg.gauges]
-    writer = io.SeriesWriter(os.path.join(out_dir, "series.csv"), ["time", *names, "front_x", *gnames, "max_speed", "cg_iters", "n_surface"])
-    counts = prep.scene.counts()
+    columns = ["time", *names, "front_x", *gnames, "max_speed", "cg_iters", "n_surface"]
+    series_path = os.path.join(out_dir, "series.csv")
+    failure_path = os.path.join(out_dir, "failure.vtp")
+
+    meta, ck_step = None, None
+    if resume:
+        ck_step = ckpt.latest(out_dir)
+        if ck_step is None:
+            _note(f"--resume: no checkpoint in {ckpt.directory(out_dir)}; starting from scratch")
+        else:
+            meta = ckpt.read_meta(out_dir, ck_step)
+            ckpt.check_config(out_dir, cfg, meta)
+            if (meta["n_total"], meta["m"], meta["chunk_len"]) != (n_total, m, chunk_len):
+                raise ConfigError("--resume", out_dir, f"checkpoint {ck_step} was written with {meta['n_total']} steps, "
+                                                       f"m = {meta['m']}, chunk {meta['chunk_len']}: not this config's")
+    st, params, consts, sc = split(cfg, spec=ckpt.spec_from_json(meta["spec"]) if meta else None)
+    mem_est, mem_avail = _check_memory(cfg, st, consts)  # before anything is compiled or written
+    if meta is None:
+        os.makedirs(out_dir, exist_ok=True)
+        io.write_text_atomic(os.path.join(out_dir, "config.toml"), to_toml(cfg))
+        ckpt.clear(out_dir)
+        if os.path.exists(failure_path):
+            os.remove(failure_path)
+    counts = sc.counts()
     n_active = counts["fluid"] + counts["wall"] + counts["dummy"]
+    snap_steps = snapshot_steps(cfg, n_total, m)
+    settle_steps = int(round(cfg.run.settle_time / dt))
+    if meta is None:
+        state = init_state(st, consts, params, -settle_steps * dt)
+    else:
+        like = jax.eval_shape(lambda c, p: init_state(st, c, p), consts, params)
+        state = ckpt.restore(out_dir, ck_step, like)
 
     fn, compile_s = compiled_chunk(st, chunk_len, state, params, consts)
-    settle_s, settle_steps = time.perf_counter(), int(round(cfg.run.settle_time / dt))
-    if settle_steps:  # relaxed start: damped steps with the same compiled chunk, then t = 0
-        p_settle = params._replace(damping=jnp.asarray(cfg.run.settle_damping, params.damping.dtype))
-        while int(state.step) < settle_steps:
-            new_state, obs = fn(state, p_settle, consts, jnp.int32(settle_steps))
-            obs = Observables(*(np.asarray(o)[: settle_steps - int(state.step)] for o in obs))
-            if obs.overflow.any():
-                st, state, fn, c_s = _regrow(st, state, consts, params, obs, chunk_len)
-                compile_s += c_s
-                continue
-            state = new_state
-            if bool(np.asarray(failed(obs)).any()):
-                break
-        state = state._replace(t=jnp.zeros_like(state.t), step=jnp.int32(0))
-    settle_s = time.perf_counter() - settle_s
+    if meta is None:
+        writer = io.SeriesWriter(series_path, columns)
+        settle_s = time.perf_counter()
+        if settle_steps:  # relaxed start: damped steps with the same compiled chunk, then t = 0
+            p_settle = params._replace(damping=jnp.asarray(cfg.run.settle_damping, params.damping.dtype))
+            while int(state.step) < settle_steps:
+                new_state, obs = fn(state, p_settle, consts, jnp.int32(settle_steps))
+                obs = Observables(*(np.asarray(o)[: settle_steps - int(state.step)] for o in obs))
+                if obs.overflow.any():
+                    st, state, fn, c_s = _regrow(st, state, consts, params, obs, chunk_len)
+                    compile_s += c_s
+                    continue
+                state = new_state
+                if bool(np.asarray(failed(obs)).any()):
+                    break
+            state = state._replace(t=jnp.zeros_like(state.t), step=jnp.int32(0))
+        settle_s = time.perf_counter() - settle_s
+        stats = dict(cg_sum=0, cg_max=0, cfl=0.0, res=0.0, raw_peak=np.full(len(names), -np.inf), escaped=0,
+                     steps=0, speed=0.0, realloc=0, noise_sq=np.zeros(len(names)), noise_n=0)
+        series_peak = np.full(len(names), -np.inf)
+        run_s, wall_before, ck_s = 0.0, 0.0, 0.0
+        step0, rows_written = 0, 0
+        snaps = io.SnapshotWriter(out_dir, cfg.dim) if snap_steps else None
+        if snaps is not None and snap_steps[0] == 0:
+            _write_snapshot(snaps, state, consts, 0.0)
+    else:
+        writer = ckpt.resume_series(series_path, columns, meta["rows"])
+        stats = ckpt.stats_from_json(meta["stats"])
+        series_peak = np.asarray(meta["series_peak"], dtype=np.float64)
+        run_s, wall_before, ck_s = meta["run_time_s"], meta["wall_time_s"], meta["checkpoint_time_s"]
+        compile_s += meta["compile_time_s"]
+        settle_s = meta["settle_wall_time_s"]
+        step0, rows_written = int(meta["step0"]), int(meta["rows"])
+        # snapshots at or before the checkpoint stay (one at its very step was written before it)
+        snaps = io.SnapshotWriter.resume(out_dir, cfg.dim, before=(step0 + 0.5) * dt) if snap_steps else None
+        kept = [[t, os.path.relpath(f, out_dir)] for t, f in snaps.files] if snaps is not None else []
+        if kept != meta["snapshots"]:
+            _note(f"--resume: snapshots.pvd lists {len(kept)} snapshot(s) up to the checkpoint, the checkpoint "
+                  f"{len(meta['snapshots'])}; continuing with the index on disk")
+        _note(f"resuming from checkpoint step {step0} (t = {step0 * dt:.4f} s, {rows_written} series rows)")
+
+    mgr = ckpt.Manager(out_dir, cfg.run.checkpoint_keep) if cfg.run.checkpoint_keep > 0 else None
+    ck_every = int(round(cfg.run.checkpoint_every / dt)) if cfg.run.checkpoint_every > 0 else 100 * m
+    ck_every = max(1, ck_every)
+    next_ck = (step0 // ck_every + 1) * ck_every
+    last_ck, last_ck_wall = ck_step, time.perf_counter()
+
+    def save_checkpoint(state_, step0_, rows_, stats_, peak_):
+        nonlocal ck_s, last_ck, last_ck_wall
+        t0_ = time.perf_counter()
+        mgr.save(step0_, state_, {
+            "format": ckpt.FORMAT, "step0": step0_, "time": step0_ * dt, "rows": rows_,
+            "stats": ckpt.stats_to_json(stats_), "series_peak": [float(x) for x in peak_],
+            "snapshots": [[t, os.path.relpath(f, out_dir)] for t, f in snaps.files] if snaps is not None else [],
+            "spec": ckpt.spec_to_json(st.spec), "config": to_toml(cfg),
+            "n_total": n_total, "m": m, "chunk_len": chunk_len,
+            "run_time_s": run_s, "compile_time_s": compile_s, "checkpoint_time_s": ck_s,
+            "wall_time_s": wall_before + time.perf_counter() - wall0, "settle_wall_time_s": settle_s})
+        ck_s += time.perf_counter() - t0_
+        last_ck, last_ck_wall = step0_, time.perf_counter()
+
     bar = Progress(cfg.run.end_time, cfg.run.progress if progress is None else progress)
-    stats = dict(cg_sum=0, cg_max=0, cfl=0.0, res=0.0, raw_peak=np.full(len(names), -np.inf), escaped=0,
-                 steps=0, speed=0.0, realloc=0, noise_sq=np.zeros(len(names)), noise_n=0)
-    series_peak = np.full(len(names), -np.inf)
-    status, message = "ok", "finished"
-    run_s = 0.0
-    step0 = 0
-    snap_steps = snapshot_steps(cfg, n_total, m)
-    snaps = io.SnapshotWriter(out_dir, cfg.dim) if snap_steps else None
-    if snaps is not None and snap_steps[0] == 0:
-        _write_snapshot(snaps, state, consts, 0.0)
+    status, message, failure_file = "ok", "finished", None
     while step0 < n_total:
         stop = next((k for k in snap_steps if k > step0), n_total)
         t_chunk = time.perf_counter()
@@ -285,6 +431,7 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
             compile_s += c_s
             stats["realloc"] += 1
             continue
+        before = (rows_written, copy.deepcopy(stats), series_peak.copy())  # at this chunk boundary
         bad = np.asarray(failed(obs))
         n_ok = int(np.argmax(bad)) if bad.any() else n_valid
         n_rows = n_ok // m if bad.any() else math.ceil(n_valid / m)
@@ -300,6 +447,7 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
             rows.append([t_mid, *pr, obs.front_x[sl].mean(), *obs.gauges[sl].mean(axis=0),
                          obs.max_speed[sl].max(), obs.cg_iters[sl].mean(), obs.n_surface[sl].mean()])
         writer.rows(rows)
+        rows_written += len(rows)
         good = slice(0, n_ok)
         if n_ok:
             stats["cg_sum"] += int(obs.cg_iters[good].sum())
@@ -318,14 +466,32 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
             o_i = {f: np.asarray(getattr(obs, f))[i] for f in Observables._fields}
             kind = next(k for k in ("nan", "escaped", "cg_fail", "cfl_fail") if (o_i[k] > 0 if k == "escaped" else o_i[k]))
             status, message = "unstable", _failure_message(kind, step0 + i + 1, (step0 + i + 1) * dt, o_i, st)
+            bad_index = int(o_i["bad_index"])
+            _write_failure(failure_path, state, consts, bad_index, step0 * dt)
+            failure_file = os.path.basename(failure_path)
+            message += (f"; the last good state (step {step0}, t = {step0 * dt:.4f} s, the start of the failing chunk) is in "
+                        f"{failure_path}" + (f", particle {bad_index} flagged" if bad_index >= 0 else ""))
+            if mgr is not None:
+                if last_ck is None or last_ck < step0:
+                    save_checkpoint(state, step0, *before)
+                message += f"; checkpoint at step {last_ck} kept"
             break
         state = new_state
         step0 += n_valid
         if snaps is not None and step0 in snap_steps:
             _write_snapshot(snaps, state, consts, step0 * dt)
+        if mgr is not None and step0 < n_total and (
+                step0 >= next_ck or (cfg.run.checkpoint_wall > 0 and time.perf_counter() - last_ck_wall >= cfg.run.checkpoint_wall)):
+            save_checkpoint(state, step0, rows_written, stats, series_peak)
+            next_ck = (step0 // ck_every + 1) * ck_every
         bar.update(step0 * dt, step0 / max(run_s, 1e-9))
+    if status == "ok" and mgr is not None and last_ck != step0:
+        save_checkpoint(state, step0, rows_written, stats, series_peak)
     bar.close()
     writer.close()
+    ck_steps = mgr.steps() if mgr is not None else []
+    if mgr is not None:
+        mgr.close()
     steps = stats["steps"]
     summary = {
         "status": status,
@@ -341,7 +507,7 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
         "particles": counts,
         "steps": steps,
         "simulated_time": steps * dt,
-        "wall_time_s": time.perf_counter() - wall0,
+        "wall_time_s": wall_before + time.perf_counter() - wall0,
         "compile_time_s": compile_s,
         "settle": {"time_s": cfg.run.settle_time, "steps": settle_steps, "wall_time_s": settle_s},
         "run_time_s": run_s,
@@ -353,6 +519,11 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None) -> dict:
         "neighbor_reallocations": stats["realloc"],
         "neighbor_capacity": st.spec.capacity,
         "precision": cfg.solver.precision,
+        "memory_estimate_bytes": mem_est,
+        "memory_available_bytes": mem_avail,
+        "failure_snapshot": failure_file,
+        "checkpoints": {"dir": ckpt.SUBDIR, "steps": ck_steps, "time_s": ck_s},
+        "resumed_from_step": int(meta["step0"]) if meta is not None else None,
     }
     io.write_json_atomic(os.path.join(out_dir, "summary.json"), summary)
     return summary

@@ -157,19 +157,6 @@ def shift(pr: ops.Pairs, fvec, surface, fluid, coef: float, max_shift: float, l0
     return jnp.where(fluid[:, None], dr, 0.0)
 
 
-def wall_extrapolated_pressure(pr: ops.Pairs, p, fluid_j, rho, g, a_wall):
-    """(N,) Pa: for each particle, the pressure extrapolated from its fluid neighbours (within
-    re_nd) with the hydrostatic and wall-acceleration correction (Adami, Hu & Adams 2012, J. Comput.
-    Phys. 231, eq. 27): P_w = sum_f W (P_f + rho (g - a_w) . (r_w - r_f)) / sum_f W, 0 with no fluid
-    neighbour, never negative.  p: (N,) Pa; fluid_j: (N, K) bool; g: (D,) m/s^2; a_wall: (N, D)."""
-    w = pr.w_nd * fluid_j
-    ws = jnp.sum(w, axis=1)
-    # pr.rij = r_j - r_i, so r_w - r_f = -rij
-    hyd = rho * jnp.sum((g[None, None, :] - a_wall[:, None, :]) * (-pr.rij), axis=-1)
-    num = jnp.sum(w * (ops.gather(p, pr.j) + hyd), axis=1)
-    return jnp.where(ws > 0, jnp.maximum(num / jnp.where(ws > 0, ws, 1.0), 0.0), 0.0)
-
-
 def free_surface(fvec, n_star, fluid, wall, st: Static):
     """(N,) bool free-surface (Dirichlet, P = 0) flags from the surface vector F (N, D) and n* (N,).
 
@@ -253,10 +240,6 @@ def make_step(st: Static):
         if st.wall_pressure == "excluded":
             gmask = fluid_j
             p_g = p
-        elif st.wall_pressure == "extrapolated":
-            gmask = fluid_j | wall_j
-            a_w = motion.solid_accel(consts.rest, t1, mp)
-            p_g = jnp.where(wall, wall_extrapolated_pressure(pr, p, fluid_j, rho, g, a_w), p)
         else:
             gmask = fluid_j | wall_j
             p_g = jnp.where(wall & (st.wall_pressure == "zero"), 0.0, p)

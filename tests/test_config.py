@@ -44,6 +44,14 @@ BAD = [
     ("duplicate probe name", {"probes.1.name": "P1", "probes.1.position": [0.0, 0.2]}, "probes.1.name"),
     ("list index out of range", {"probes.5.name": "X"}, "probes.5"),
     ("motion kind unknown", {"motion.kind": "wobble"}, "motion.kind"),
+    ("unknown key, closest suggested", "[run]\ncheckpoint_evry = 0.1\n", "did you mean 'checkpoint_every'"),
+    ("dt infinite", "[solver]\ndt = inf\n", "solver.dt"),
+    ("integer beyond float range", "[solver]\ncg_max_iter = 1" + "0" * 400 + "\n", "solver.cg_max_iter"),
+    ("checkpoint_every nan", "[run]\ncheckpoint_every = nan\n", "run.checkpoint_every"),
+    ("checkpoint_keep negative", {"run.checkpoint_keep": -1}, "run.checkpoint_keep"),
+    ("checkpoint_keep fractional", {"run.checkpoint_keep": 2.5}, "run.checkpoint_keep"),
+    ("checkpoint_wall as string", {"run.checkpoint_wall": "hourly"}, "run.checkpoint_wall"),
+    ("memory_limit negative", {"run.memory_limit": -1.0}, "run.memory_limit"),
 ]
 
 
@@ -135,3 +143,41 @@ def test_readme_documents_every_key():
     readme = (pathlib.Path(__file__).parents[1] / "README.md").read_text()
     for line in config.schema_markdown().splitlines()[2:]:
         assert line in readme, line
+
+
+# ---------------------------------------------------------------------------- property test
+from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+
+NUMERIC_KEYS = sorted((f"{sec}.{k}" if sec else k) for sec, spec in config.SECTIONS.items()
+                      for k, f in spec.items() if f.kind in ("int", "float"))
+ANY_VALUE = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True), st.floats(min_value=0.0, max_value=2.0),
+    st.sampled_from([float("nan"), float("inf"), -float("inf"), 1e308, -1e308, 5e-324, -0.0, 0.0, 1e-12]),
+    st.integers(), st.integers(min_value=-10, max_value=10),
+    st.sampled_from([10 ** 400, -(10 ** 400), 2 ** 63, 2 ** 1000]),
+    st.text(max_size=5), st.booleans(), st.none(),
+    st.lists(st.one_of(st.floats(), st.integers(), st.text(max_size=2)), max_size=3),
+    st.dictionaries(st.text(max_size=2), st.integers(), max_size=2),
+)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(values=st.dictionaries(st.sampled_from(NUMERIC_KEYS), ANY_VALUE, min_size=1, max_size=3),
+       kind=st.sampled_from([None, "roll", "sway", "roll_sway"]))
+def test_any_value_of_a_numeric_field_is_a_config_error_or_valid(values, kind):
+    """Whatever values one to three numeric fields get (nan, inf, huge, negative, ints, strings,
+    lists, bools, tables; with or without a moving tank), config.loads either returns a valid
+    Config holding them or raises ConfigError; nothing else escapes (no TypeError, OverflowError,
+    ZeroDivisionError, ...)."""
+    overrides = dict(values, **({"motion.kind": kind} if kind else {}))
+    try:
+        c = config.loads(GOOD, overrides)
+    except config.ConfigError as e:
+        assert e.key and str(e)
+        return
+    assert isinstance(c, config.Config)
+    for key, value in values.items():
+        sec, _, name = key.rpartition(".")
+        got = getattr(getattr(c, sec) if sec else c, name)
+        assert isinstance(got, (int, float)) and not isinstance(got, bool) and got == value, key
+    assert config.loads(config.to_toml(c)) == c
