@@ -355,6 +355,7 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None, resume: bool = 
         state = ckpt.restore(out_dir, ck_step, like)
 
     fn, compile_s = compiled_chunk(st, chunk_len, state, params, consts)
+    settle_msg = None
     if meta is None:
         writer = io.SeriesWriter(series_path, columns)
         settle_s = time.perf_counter()
@@ -367,9 +368,18 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None, resume: bool = 
                     st, state, fn, c_s = _regrow(st, state, consts, params, obs, chunk_len)
                     compile_s += c_s
                     continue
-                state = new_state
-                if bool(np.asarray(failed(obs)).any()):
+                bad_s = np.asarray(failed(obs))
+                if bad_s.any():  # the relaxed start itself went unstable: stop, say so
+                    i = int(np.argmax(bad_s))
+                    o_i = {f: np.asarray(getattr(obs, f))[i] for f in Observables._fields}
+                    kind = next(k for k in ("nan", "escaped", "cg_fail", "cfl_fail") if (o_i[k] > 0 if k == "escaped" else o_i[k]))
+                    k_s = int(state.step) + i + 1
+                    settle_msg = ("during the relaxed start (run.settle_time), " +
+                                  _failure_message(kind, k_s, (k_s - settle_steps) * dt, o_i, st) +
+                                  f"; the state before it is in {failure_path}")
+                    _write_failure(failure_path, state, consts, int(o_i["bad_index"]), float(state.t))
                     break
+                state = new_state
             state = state._replace(t=jnp.zeros_like(state.t), step=jnp.int32(0))
         settle_s = time.perf_counter() - settle_s
         stats = dict(cg_sum=0, cg_max=0, cfl=0.0, res=0.0, raw_peak=np.full(len(names), -np.inf), escaped=0,
@@ -418,7 +428,9 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None, resume: bool = 
 
     bar = Progress(cfg.run.end_time, cfg.run.progress if progress is None else progress)
     status, message, failure_file = "ok", "finished", None
-    while step0 < n_total:
+    if settle_msg is not None:
+        status, message, failure_file = "unstable", settle_msg, os.path.basename(failure_path)
+    while step0 < n_total and settle_msg is None:
         stop = next((k for k in snap_steps if k > step0), n_total)
         t_chunk = time.perf_counter()
         new_state, obs = fn(state, params, consts, jnp.int32(stop))

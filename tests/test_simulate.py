@@ -134,6 +134,22 @@ def test_unstable_run_exit_code_3(tmp_path, capsys):
     assert os.path.exists(tmp_path / "series.csv")
 
 
+def test_unstable_relaxed_start_stops(tmp_path, capsys):
+    """A failure inside the relaxed start (here CG capped at 1 iteration) stops the run with exit
+    code 3 and says so; it does not carry on from the failed state."""
+    from scenes import SMALL_TANK
+
+    cfg_path = tmp_path / "small.toml"
+    cfg_path.write_text(SMALL_TANK + "\n[run]\nsettle_time = 0.05\nend_time = 0.05\n")
+    code = cli.main(["run", str(cfg_path), "--out", str(tmp_path / "out"), "--no-progress", "--set", "solver.cg_max_iter=1"])
+    err = capsys.readouterr().err
+    assert code == 3, err
+    assert "relaxed start" in err and "CG did not converge" in err
+    s = json.load(open(tmp_path / "out" / "summary.json"))
+    assert s["status"] == "unstable" and s["steps"] == 0
+    assert os.path.exists(tmp_path / "out" / "failure.vtp")
+
+
 @pytest.mark.slow
 def test_hydrostatic_3d(tmp_path):
     """Still water in 3-D, the same code at a coarse resolution (l0 = 0.03, a 0.3 x 0.12 x 0.3 tank,
