@@ -242,15 +242,7 @@ def resume_series(path: str, columns, rows: int) -> io.SeriesWriter:
     if len(complete) - 1 < rows:
         raise ConfigError("--resume", path, f"has {len(complete) - 1} complete rows; the checkpoint needs {rows}")
     io.write_text_atomic(path, "\n".join(complete[: rows + 1]) + "\n")
-    return _AppendingSeriesWriter(path, columns)
-
-
-class _AppendingSeriesWriter(io.SeriesWriter):
-    """io.SeriesWriter continuing an existing file (no header written)."""
-
-    def __init__(self, path: str, columns):
-        self.path, self.columns = path, list(columns)
-        self._fh = open(path, "a", encoding="utf-8")
+    return io.SeriesWriter(path, columns, append=True)
 
 
 __all__ = ["SUBDIR", "directory", "Manager", "save", "latest", "read_meta", "restore", "clear", "check_config",

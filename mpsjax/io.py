@@ -51,10 +51,12 @@ def _clean(o):
 class SeriesWriter:
     """Appends rows to a CSV with a fixed header; every row is flushed and fsync'ed."""
 
-    def __init__(self, path: str, columns: Sequence[str]):
+    def __init__(self, path: str, columns: Sequence[str], append: bool = False):
+        """A new file with the header, or (append=True) more rows to an existing one."""
         self.path, self.columns = path, list(columns)
-        self._fh = open(path, "w", encoding="utf-8")
-        self._write(",".join(self.columns))
+        self._fh = open(path, "a" if append else "w", encoding="utf-8")
+        if not append:
+            self._write(",".join(self.columns))
 
     def _write(self, line: str) -> None:
         self._fh.write(line + "\n")

@@ -183,6 +183,16 @@ class Progress:
             sys.stderr.write("\n")
 
 
+def _step_obs(obs: Observables, i: int) -> dict:
+    """One step's observables from a chunk's stacked ones, as {field: host value}."""
+    return {f: np.asarray(getattr(obs, f))[i] for f in Observables._fields}
+
+
+def _failure_kind(obs_i: dict) -> str:
+    """The first failure flag set in one step's observables (as host values)."""
+    return next(k for k in ("nan", "escaped", "cg_fail", "cfl_fail") if (obs_i[k] > 0 if k == "escaped" else obs_i[k]))
+
+
 def _failure_message(kind: str, step: int, t: float, obs_i: dict, st: Static) -> str:
     what = {
         "nan": "NaN/Inf in positions or pressure",
@@ -371,8 +381,8 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None, resume: bool = 
                 bad_s = np.asarray(failed(obs))
                 if bad_s.any():  # the relaxed start itself went unstable: stop, say so
                     i = int(np.argmax(bad_s))
-                    o_i = {f: np.asarray(getattr(obs, f))[i] for f in Observables._fields}
-                    kind = next(k for k in ("nan", "escaped", "cg_fail", "cfl_fail") if (o_i[k] > 0 if k == "escaped" else o_i[k]))
+                    o_i = _step_obs(obs, i)
+                    kind = _failure_kind(o_i)
                     k_s = int(state.step) + i + 1
                     settle_msg = ("during the relaxed start (run.settle_time), " +
                                   _failure_message(kind, k_s, (k_s - settle_steps) * dt, o_i, st) +
@@ -475,8 +485,8 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None, resume: bool = 
         stats["steps"] += n_ok
         if bad.any():
             i = n_ok
-            o_i = {f: np.asarray(getattr(obs, f))[i] for f in Observables._fields}
-            kind = next(k for k in ("nan", "escaped", "cg_fail", "cfl_fail") if (o_i[k] > 0 if k == "escaped" else o_i[k]))
+            o_i = _step_obs(obs, i)
+            kind = _failure_kind(o_i)
             status, message = "unstable", _failure_message(kind, step0 + i + 1, (step0 + i + 1) * dt, o_i, st)
             bad_index = int(o_i["bad_index"])
             _write_failure(failure_path, state, consts, bad_index, step0 * dt)
