@@ -16,6 +16,7 @@ A second, shorter run at omega = 2 rad/s checks the forced amplitude there (most
 quasi-static tilt rho g theta0 L / 2 = 79 Pa at the wall).
 """
 import math
+import os
 
 import numpy as np
 import pytest
@@ -24,34 +25,18 @@ from mpsjax import analysis, config, scene, simulate, theory
 from mpsjax.io import read_series
 
 L0, DT = 0.023, 1e-3
-BASE = """
-dim = 2
-[tank]
-fill_depth = 0.31
-[motion]
-kind = "roll"
-roll_amplitude = 1.0
-ramp_time = 0.5
-[run]
-settle_time = 0.2
-output_interval = 0.005
-progress = false
-[[probes]]
-name = "P1"
-position = [0.0, 0.06]
-[[probes]]
-name = "P2"
-position = [0.0, 0.25]
-"""
+# the bundled still-water scene (reference tank, P1 and P2, 0.2 s relaxed start, 5 ms rows) rolled
+BASE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "hydrostatic.toml")
+ROLL = {"motion.kind": "roll", "motion.roll_amplitude": 1.0, "motion.ramp_time": 0.5, "run.progress": False}
 PROBES = {"P1": (0.0, 0.06), "P2": (0.0, 0.25)}
 
 
 def _run(tmp_path, omega, forced, free):
-    over = {"l0": L0, "solver.dt": DT, "motion.frequency": omega,
+    over = {**ROLL, "l0": L0, "solver.dt": DT, "motion.frequency": omega,
             "run.end_time": round((forced + free) / 0.005) * 0.005}
     if free > 0:
         over["motion.duration"] = forced
-    cfg = config.loads(BASE, over)
+    cfg = config.load(BASE, over)
     s = simulate.run(cfg, str(tmp_path))
     assert s["status"] == "ok" and s["escaped_particles"] == 0, s["message"]
     d = read_series(str(tmp_path / "series.csv"))
