@@ -18,6 +18,14 @@ def gather(x, j):
     return x.at[j].get(mode="fill", fill_value=0)
 
 
+def norm(x, axis=-1, keepdims=False):
+    """Euclidean norm along ``axis`` with a derivative of 0 (not NaN) at x = 0, so that zero
+    vectors (solids' shift, a particle at rest) keep jvp/grad finite."""
+    s = jnp.sum(x * x, axis=axis, keepdims=keepdims)
+    pos = s > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
+
+
 class Pairs(NamedTuple):
     """Pair geometry. j: (N, K) neighbour index; valid: (N, K) bool; rij: (N, K, D) r_j - r_i, m;
     r2: (N, K) |r_ij|^2, m^2; w_nd, w_lap: (N, K) kernel weights at re_nd and re_lap (0 where invalid)."""

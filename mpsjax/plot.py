@@ -102,3 +102,51 @@ def phase_label(t: float, omega: float) -> str:
     """'t = 8.64 s (omega t = 270 deg)' for a snapshot title."""
     ph = math.degrees(omega * t) % 360.0
     return f"t = {t:.2f} s (ωt = {ph:.0f}°)"
+
+
+def sweep_peaks(res: dict, probes: list[str], path: str) -> None:
+    """Peak pressure (kPa) of each probe against the swept parameter; unstable members as red x
+    at the peak they had reached.  res: the dict of :func:`mpsjax.sweep.sweep`."""
+    v = np.asarray(res["values"])
+    ok = np.array([m["status"] == "ok" for m in res["members"]])
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    for p in probes:
+        pk = np.array([m["peaks"][p] for m in res["members"]]) / 1e3
+        line, = ax.plot(v[ok], pk[ok], "o-", ms=4, label=f"peak {p}")
+        if (~ok).any():
+            ax.plot(v[~ok], pk[~ok], "x", color="red", ms=7, label=f"{p}: unstable (peak so far)")
+    ax.set_xlabel(res["key"])
+    ax.set_ylabel("peak pressure (kPa)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def optimizer_history(res: dict, path: str) -> None:
+    """Two panels against iteration, one line per start: the parameter and the objective.
+    res: the dict of :func:`mpsjax.optimize.optimize`."""
+    hist = res["history"]
+    starts = sorted({h["start"] for h in hist})
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.5, 5.5), sharex=True)
+    for s in starts:
+        rows = [h for h in hist if h["start"] == s]
+        it = [h["iteration"] for h in rows]
+        a1.plot(it, [h["param"] for h in rows], "o-", ms=3, label=f"start {s}")
+        a2.plot(it, [h["objective"] for h in rows], "o-", ms=3)
+        bad = [h for h in rows if h["status"] != "ok"]
+        if bad:
+            a1.plot([h["iteration"] for h in bad], [h["param"] for h in bad], "x", color="red")
+    lo, hi = res["bounds"]
+    for v in (lo, hi):
+        a1.axhline(v, color="gray", lw=0.6, ls="--")
+    a1.set_ylabel(res["key"])
+    a2.set_ylabel(f"{res['objective']}")
+    a2.set_xlabel("iteration")
+    a1.legend(fontsize=8)
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .kernels import weight
+from .operators import norm
 
 
 def sampling_points(cfg, extent: np.ndarray) -> np.ndarray:
@@ -41,7 +42,7 @@ def probe_pressures(rt, p, consts, st, fluid, wet_wall):
     if consts.probe_q.shape[0] == 0:
         return jnp.zeros(0, rt.dtype)
     sel = fluid if st.probe_particles == "fluid" else (fluid | wet_wall)
-    d = jnp.linalg.norm(rt[None, :, :] - consts.probe_q[:, None, :], axis=-1)  # (P, N)
+    d = norm(rt[None, :, :] - consts.probe_q[:, None, :], axis=-1)  # (P, N)
     w = weight(d, st.probe_radius) * sel[None, :]
     ws = jnp.sum(w, axis=1)
     return jnp.where(ws > 0, jnp.sum(w * p[None, :], axis=1) / jnp.where(ws > 0, ws, 1.0), 0.0)

@@ -15,8 +15,9 @@ Laplacian radius reaches from the first fluid row (re_lap = 4.0 l0: 3 layers); t
 wall particle sees a full number-density support.
 
 Baffles are plates of round(thickness / l0) layers, all wall (solved) particles.  Fluid sites that a
-baffle overlaps (closer than l0 to its surface) become *inactive*, so scenes that differ only in
-baffle height have identical array sizes.
+baffle overlaps (within a window of whole lattice cells about the plate reaching at least l0 beyond
+its surface) become *inactive*, so scenes that differ only in baffle height have identical array
+sizes and the same fluid volume.
 """
 from __future__ import annotations
 
@@ -38,7 +39,10 @@ class Scene(NamedTuple):
 
     pos: (N, D) float, m, initial positions (tank frame = inertial frame at t = 0);
     kind: (N,) int32 in {FLUID, WALL, DUMMY, INACTIVE}; body: (N,) int32, -1 fluid or padding,
-    0 tank, 1 + b baffle b; extent: (D,) inner tank size, m; grid_lo, grid_hi: (D,) corners a
+    0 tank, 1 + b baffle b; kind_base: (N,) the kinds before baffles hide fluid sites (every fluid
+    lattice site FLUID); plate: (N,) int32 baffle index of plate particles, -1 others; plate_u,
+    plate_dz: (N,) a plate particle's along-plate fraction (i + 1/2)/nx and mid-plane offset, m
+    (see :mod:`mpsjax.baffles`); extent: (D,) inner tank size, m; grid_lo, grid_hi: (D,) corners a
     neighbour grid must cover, m; ref: kernel reference constants; n_wall_layers, n_dummy_layers.
     """
 
@@ -51,6 +55,10 @@ class Scene(NamedTuple):
     ref: kernels.Reference
     n_wall_layers: int
     n_dummy_layers: int
+    kind_base: np.ndarray
+    plate: np.ndarray
+    plate_u: np.ndarray
+    plate_dz: np.ndarray
 
     def counts(self) -> dict[str, int]:
         """Particle counts by kind (inactive includes padding)."""
@@ -131,28 +139,50 @@ def fluid_sites(cfg: Config) -> np.ndarray:
     return pts[np.sort(first)]
 
 
-def baffle_sites(cfg: Config, b) -> np.ndarray:
-    """Plate particles (M, D), m, for one baffle config ``b`` (all wall kind)."""
+def baffle_sites(cfg: Config, b, with_coords: bool = False):
+    """Plate particles (M, D), m, for one baffle config ``b`` (all wall kind); with_coords: also
+    their along-plate fractions u (M,) and mid-plane offsets dz (M,), m."""
     l0, D, ext = cfg.l0, cfg.dim, extent_of(cfg)
     nx = max(1, int(round(b.length / l0)))
     nz = max(1, int(round(b.thickness / l0)))
-    xs = b.x_start + (np.arange(nx) + 0.5) * (b.length / nx)
-    zs = b.height + (np.arange(nz) - (nz - 1) / 2) * l0
+    us = (np.arange(nx) + 0.5) / nx
+    dzs = (np.arange(nz) - (nz - 1) / 2) * l0
+    xs = b.x_start + us * b.length
+    zs = b.height + dzs
     if D == 2:
         g = np.meshgrid(xs, zs, indexing="ij")
+        gu = np.meshgrid(us, dzs, indexing="ij")
     else:
         ys = _interior_sites(_cells(ext[1], l0), l0)
         g = np.meshgrid(xs, ys, zs, indexing="ij")
-    return np.stack([x.ravel() for x in g], axis=1)
+        gu = np.meshgrid(us, ys, dzs, indexing="ij")
+    pos = np.stack([x.ravel() for x in g], axis=1)
+    if with_coords:
+        return pos, gu[0].ravel(), gu[-1].ravel()
+    return pos
+
+
+def hidden_window(length: float, thickness: float, l0: float) -> tuple[float, float]:
+    """(Wx, Wz), m: the box around a plate (centred on it) whose fluid sites are hidden: the plate
+    plus at least l0 on every side, rounded up to whole lattice cells, so that it holds the same
+    number of lattice columns and rows wherever the plate is (the fluid volume does not jump as a
+    traced height or x_start moves it)."""
+    wx = math.ceil((length + 2 * l0) / l0 - 1e-6) * l0
+    wz = math.ceil((thickness + 2 * l0) / l0 - 1e-6) * l0
+    return wx, wz
 
 
 def overlapped_by_baffle(pos: np.ndarray, cfg: Config, b) -> np.ndarray:
-    """(M,) bool: fluid sites closer than l0 to the plate's surface (they become inactive)."""
-    l0 = cfg.l0
-    x, z = pos[:, 0], pos[:, -1]
-    inside_x = (x > b.x_start - l0) & (x < b.x_start + b.length + l0)
-    inside_z = np.abs(z - b.height) < b.thickness / 2 + l0 * (1 - 1e-6)
-    return inside_x & inside_z
+    """(M,) bool: fluid sites in the plate's hidden window (:func:`hidden_window`, half-open
+    (c - W/2, c + W/2] about the plate's centre c on each axis): at least l0 from its surface.
+    :func:`mpsjax.baffles.overlapped` is the traced twin."""
+    wx, wz = hidden_window(b.length, b.thickness, cfg.l0)
+    # the window is shifted by 1e-6 l0 so that round heights (a lattice row exactly on an edge,
+    # up to round-off) never decide by round-off which edge takes the row
+    e = 1e-6 * cfg.l0
+    dx = pos[:, 0] - (b.x_start + b.length / 2) - e
+    dz = pos[:, -1] - b.height - e
+    return (dx > -wx / 2) & (dx <= wx / 2) & (dz > -wz / 2) & (dz <= wz / 2)
 
 
 def build(cfg: Config) -> Scene:
@@ -163,24 +193,53 @@ def build(cfg: Config) -> Scene:
     s_pos, s_kind = tank_solids(cfg, nw, nd)
     f_pos = fluid_sites(cfg)
     f_kind = np.full(len(f_pos), FLUID, np.int32)
+    f_base = f_kind.copy()
     parts_pos, parts_kind, parts_body = [f_pos, s_pos], [f_kind, s_kind], [np.full(len(f_pos), -1), np.zeros(len(s_pos), int)]
+    parts_base = [f_base, s_kind]
+    parts_u, parts_dz = [np.zeros(len(f_pos) + len(s_pos))], [np.zeros(len(f_pos) + len(s_pos))]
     for i, b in enumerate(cfg.baffles):
-        bp = baffle_sites(cfg, b)
+        bp, u, dz = baffle_sites(cfg, b, with_coords=True)
         f_kind[overlapped_by_baffle(f_pos, cfg, b)] = INACTIVE
         parts_pos.append(bp)
         parts_kind.append(np.full(len(bp), WALL, np.int32))
+        parts_base.append(parts_kind[-1])
         parts_body.append(np.full(len(bp), 1 + i))
+        parts_u.append(u)
+        parts_dz.append(dz)
     pos = np.concatenate(parts_pos)
     kind = np.concatenate(parts_kind).astype(np.int32)
+    kind_base = np.concatenate(parts_base).astype(np.int32)
     body = np.concatenate(parts_body).astype(np.int32)
     n = len(pos)
     n_pad = (-n) % PAD_MULTIPLE
     pos = np.concatenate([pos, np.zeros((n_pad, D))])
     kind = np.concatenate([kind, np.full(n_pad, INACTIVE, np.int32)])
+    kind_base = np.concatenate([kind_base, np.full(n_pad, INACTIVE, np.int32)])
     body = np.concatenate([body, np.full(n_pad, -1, np.int32)])
+    plate = np.where(body >= 1, body - 1, -1).astype(np.int32)
+    plate_u = np.concatenate([*parts_u, np.zeros(n_pad)])
+    plate_dz = np.concatenate([*parts_dz, np.zeros(n_pad)])
     margin = (nw + nd + 2) * l0
     ref = kernels.reference(D, l0, cfg.solver.re_nd, cfg.solver.re_lap)
-    return Scene(pos, kind, body, ext, -margin * np.ones(D), ext + margin, ref, nw, nd)
+    return Scene(pos, kind, body, ext, -margin * np.ones(D), ext + margin, ref, nw, nd,
+                 kind_base, plate, plate_u, plate_dz)
+
+
+def face_areas(sc: Scene, l0: float) -> np.ndarray:
+    """(2, N) area each tank-wall particle of the first layer stands for on the faces x = 0 and
+    x = L (m^2 in 3-D, m per unit width in 2-D: l0^(D-1)), 0 for every other particle; the
+    pressure force on a face is ``face_areas @ p``.  Corner particles (outside the face's span
+    along another axis) are left out."""
+    D = sc.pos.shape[1]
+    x = sc.pos[:, 0]
+    tank_wall = (sc.body == 0) & (sc.kind == WALL)
+    span = np.ones(len(x), bool)
+    for a in range(1, D):
+        span &= (sc.pos[:, a] > 0) & (sc.pos[:, a] < sc.extent[a])
+    out = np.zeros((2, len(x)))
+    for f, x_face in enumerate((-0.5 * l0, sc.extent[0] + 0.5 * l0)):
+        out[f] = np.where(tank_wall & span & (np.abs(x - x_face) < 1e-6 * l0 + 1e-12), l0 ** (D - 1), 0.0)
+    return out
 
 
 def still_water_depth(cfg: Config) -> float:

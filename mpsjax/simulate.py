@@ -10,7 +10,9 @@ The one place that decides what is static and what is traced is :func:`split`:
 * Params (traced leaves, sweepable and differentiable): ``fluid.density``, ``fluid.viscosity``,
   ``fluid.gravity``, ``solver.gamma``, ``solver.compressibility``, and the motion's amplitudes,
   frequency, phases, ramp time, duration and centre (``motion.*`` but ``kind``, which is static:
-  ``Static.moving``).  The neighbour grid covers the tank at any roll angle (it does not depend on
+  ``Static.moving``), and each baffle's ``x_start``, ``length`` and ``height`` (the plate's
+  particle count, from the config's length and thickness, is static; :mod:`mpsjax.baffles`).
+  :data:`TRACED` maps each traced config key to its leaf.  The neighbour grid covers the tank at any roll angle (it does not depend on
   the traced amplitude) and at the configured sway amplitude.
 """
 from __future__ import annotations
@@ -28,9 +30,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from . import io, motion as motion_mod, neighbors, probes, scene as scene_mod
+from . import baffles as baffles_mod, io, motion as motion_mod, neighbors, probes, scene as scene_mod
 from .config import Config, ConfigError, motion_center, to_toml
-from .step import Consts, Observables, Params, State, Static, failed, make_step
+from .step import Consts, Observables, Params, State, Static, failed, make_step, resolve
 
 jax.config.update("jax_enable_x64", True)
 
@@ -58,7 +60,8 @@ def _static(cfg: Config, sc: scene_mod.Scene, spec: neighbors.NeighborSpec) -> S
         extent=tuple(float(e) for e in sc.extent), closed=cfg.tank.closed,
         shifting=s.shifting, shifting_max=s.shifting_max * l0,
         probe_radius=cfg.probe.radius * l0, probe_particles=cfg.probe.particles, cfl_max=s.cfl_max,
-        moving=cfg.motion.kind != "none", laplacian_empty=s.laplacian_empty)
+        moving=cfg.motion.kind != "none", laplacian_empty=s.laplacian_empty,
+        baffle_windows=tuple(scene_mod.hidden_window(b.length, b.thickness, l0) for b in cfg.baffles))
 
 
 def motion_params(cfg: Config, dtype=jnp.float64) -> motion_mod.MotionParams:
@@ -68,6 +71,78 @@ def motion_params(cfg: Config, dtype=jnp.float64) -> motion_mod.MotionParams:
     sway = m.sway_amplitude if m.kind in ("sway", "roll_sway") else 0.0
     vals = (roll, sway, m.frequency, math.radians(m.roll_phase), math.radians(m.sway_phase), m.ramp_time, m.duration)
     return motion_mod.MotionParams(*(jnp.asarray(v, dtype) for v in vals), jnp.asarray(motion_center(cfg), dtype))
+
+
+# config key -> (path of its leaf in Params, factor from the config's unit to the leaf's)
+TRACED = {
+    "fluid.density": (("density",), 1.0),
+    "fluid.viscosity": (("viscosity",), 1.0),
+    "fluid.gravity": (("gravity",), 1.0),
+    "solver.gamma": (("gamma",), 1.0),
+    "solver.compressibility": (("compressibility",), 1.0),
+    "motion.roll_amplitude": (("motion", "roll"), math.pi / 180),
+    "motion.sway_amplitude": (("motion", "sway"), 1.0),
+    "motion.frequency": (("motion", "omega"), 1.0),
+    "motion.roll_phase": (("motion", "roll_phase"), math.pi / 180),
+    "motion.sway_phase": (("motion", "sway_phase"), math.pi / 180),
+    "motion.ramp_time": (("motion", "ramp_time"), 1.0),
+    "motion.duration": (("motion", "duration"), 1.0),
+    "baffles.N.x_start": (("baffles", "x_start"), 1.0),
+    "baffles.N.length": (("baffles", "length"), 1.0),
+    "baffles.N.height": (("baffles", "height"), 1.0),
+}
+
+
+def traced_key(cfg: Config, key: str) -> tuple[tuple, int | None, float]:
+    """(leaf path in Params, baffle index or None, unit factor) of a traced config key, e.g.
+    ``baffles.0.height``; ConfigError naming the key when it is static (it changes array shapes
+    or control flow: only the keys of :data:`TRACED` may be swept or differentiated) or has no
+    effect in this config (a motion amplitude of a motion kind that lacks it, a missing baffle)."""
+    parts = key.split(".")
+    index = None
+    if len(parts) == 3 and parts[0] == "baffles":
+        if not parts[1].isdigit() or int(parts[1]) >= len(cfg.baffles):
+            raise ConfigError(key, parts[1], f"baffle index must be in [0, {len(cfg.baffles) - 1}] "
+                                             f"(the config has {len(cfg.baffles)} [[baffles]])")
+        index, pattern = int(parts[1]), f"baffles.N.{parts[2]}"
+    else:
+        pattern = key
+    if pattern not in TRACED:
+        raise ConfigError("--param", key, "must be a traced parameter (this key changes array shapes or compiled "
+                                          "control flow): " + ", ".join(TRACED))
+    m = cfg.motion.kind
+    needs = {"motion.roll_amplitude": ("roll", "roll_sway"), "motion.roll_phase": ("roll", "roll_sway"),
+             "motion.sway_amplitude": ("sway", "roll_sway"), "motion.sway_phase": ("sway", "roll_sway")}
+    if key.startswith("motion.") and (m == "none" or m not in needs.get(key, (m,))):
+        raise ConfigError("motion.kind", m, f"must be one of {needs.get(key, ('roll', 'sway', 'roll_sway'))} "
+                                            f"for {key} to have an effect")
+    path, factor = TRACED[pattern]
+    return path, index, factor
+
+
+def with_param(params: Params, cfg: Config, key: str, value) -> Params:
+    """params with the leaf of traced config key ``key`` set to ``value`` (in the config's unit:
+    degrees for angles; may be a tracer, so that vmap/jvp/grad act through it)."""
+    path, index, factor = traced_key(cfg, key)
+    value = jnp.asarray(value) * factor
+
+    def put(obj, path_):
+        leaf = getattr(obj, path_[0])
+        if len(path_) > 1:
+            return obj._replace(**{path_[0]: put(leaf, path_[1:])})
+        new = leaf.at[index].set(value.astype(leaf.dtype)) if index is not None else value.astype(leaf.dtype)
+        return obj._replace(**{path_[0]: new})
+
+    return put(params, path)
+
+
+def get_param(params: Params, cfg: Config, key: str):
+    """The value of traced key ``key`` in params, in the config's unit."""
+    path, index, factor = traced_key(cfg, key)
+    leaf = params
+    for p_ in path:
+        leaf = getattr(leaf, p_)
+    return (leaf[index] if index is not None else leaf) / factor
 
 
 def grid_bounds(cfg: Config, sc: scene_mod.Scene):
@@ -90,18 +165,30 @@ def split(cfg: Config, sc: scene_mod.Scene | None = None, spec: neighbors.Neighb
         lo, hi = grid_bounds(cfg, sc)
         spec = neighbors.allocate(sc.pos, active, (cfg.solver.re_lap + cfg.solver.neighbor_skin) * cfg.l0, lo, hi)
     st = _static(cfg, sc, spec)
-    f = cfg.fluid
-    params = Params(*(jnp.asarray(v, dt) for v in (f.density, f.viscosity, f.gravity, cfg.solver.gamma,
-                                                  cfg.solver.compressibility, 0.0)), motion_params(cfg, dt))
+    params = params_of(cfg)
     q = probes.sampling_points(cfg, sc.extent)
     consts = Consts(jnp.asarray(sc.kind), jnp.asarray(sc.body), jnp.asarray(sc.pos, dt),
-                    jnp.asarray(q, dt), jnp.asarray([g.x for g in cfg.gauges], dt))
+                    jnp.asarray(q, dt), jnp.asarray([g.x for g in cfg.gauges], dt),
+                    jnp.asarray(sc.kind_base), jnp.asarray(sc.plate), jnp.asarray(sc.plate_u, dt),
+                    jnp.asarray(sc.plate_dz, dt), jnp.asarray(scene_mod.face_areas(sc, cfg.l0), dt))
     return st, params, consts, sc
+
+
+def params_of(cfg: Config) -> Params:
+    """The traced parameters of a config (no scene is built): fluid properties, gamma,
+    compressibility, motion and baffle placement, in the config's precision."""
+    dt = jnp.float64 if cfg.solver.precision == "float64" else jnp.float32
+    f = cfg.fluid
+    return Params(*(jnp.asarray(v, dt) for v in (f.density, f.viscosity, f.gravity, cfg.solver.gamma,
+                                                cfg.solver.compressibility, 0.0)), motion_params(cfg, dt),
+                  baffles_mod.params_of(cfg, dt))
 
 
 def init_state(st: Static, consts: Consts, params: Params | None = None, t0: float = 0.0) -> State:
     """Particles at their lattice sites carried by the tank's pose at t = 0 (identity unless a
     phase tilts it), fluid at rest, zero pressure, time t0 (< 0: a relaxed start runs first)."""
+    if params is not None:
+        consts = resolve(consts, params, st)
     pos = consts.rest
     if st.moving and params is not None:
         pos = motion_mod.pose(pos, jnp.zeros((), pos.dtype), params.motion)
@@ -117,11 +204,15 @@ def prepare(cfg: Config) -> Prepared:
     return Prepared(cfg, sc, st, params, consts, init_state(st, consts, params, t0))
 
 
-def make_chunk(st: Static, length: int):
+def make_chunk(st: Static, length: int, remat: bool = False):
     """``chunk(state, params, consts, n_total) -> (state, Observables stacked (length, ...))``: a
     ``lax.scan`` of ``length`` steps; steps numbered n_total and beyond are skipped (state unchanged,
-    their observables are not to be read).  Pure; jit it (``compiled_chunk`` does, with caching)."""
+    their observables are not to be read).  Pure; jit it (``compiled_chunk`` does, with caching).
+    remat: wrap each step in ``jax.checkpoint`` (reverse mode keeps one state per step, not the
+    step's intermediates; :mod:`mpsjax.gradients`)."""
     step = make_step(st)
+    if remat:
+        step = jax.checkpoint(step)
 
     def chunk(state, params, consts, n_total):
         def body(s, _):

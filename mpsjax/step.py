@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from . import motion, neighbors, operators as ops, ppe, probes
+from . import baffles as baffles_mod, motion, neighbors, operators as ops, ppe, probes
 from .kernels import Reference
 from .scene import DUMMY, FLUID, INACTIVE, WALL
 
@@ -59,13 +59,15 @@ class Static(NamedTuple):
     cfl_max: float
     moving: bool
     laplacian_empty: str
+    baffle_windows: tuple = ()
 
 
 class Params(NamedTuple):
     """Traced physical numbers (scalars): density kg/m^3, viscosity m^2/s, gravity m/s^2,
     gamma (source-term weight), compressibility Pa^-1, damping (fraction of fluid velocity
     removed per step: 0 in a run, > 0 only in the relaxed start); motion: the tank's prescribed
-    motion (amplitudes, frequency, phases, ramp, centre; read only when Static.moving)."""
+    motion (amplitudes, frequency, phases, ramp, centre; read only when Static.moving); baffles:
+    the plates' placement (x_start, length, height, m; see :mod:`mpsjax.baffles`)."""
 
     density: jnp.ndarray
     viscosity: jnp.ndarray
@@ -74,17 +76,27 @@ class Params(NamedTuple):
     compressibility: jnp.ndarray
     damping: jnp.ndarray
     motion: motion.MotionParams
+    baffles: baffles_mod.BaffleParams
 
 
 class Consts(NamedTuple):
-    """Per-scene constant arrays. kind, body: (N,) int32; rest: (N, D) body-frame positions, m;
-    probe_q: (P, D) probe sampling points (tank frame), m; gauge_x: (G,) gauge positions, m."""
+    """Per-scene constant arrays. kind, body: (N,) int32; rest: (N, D) body-frame positions, m
+    (kind and rest as built for the config's baffles; ``step`` re-places the plates from
+    Params.baffles, see :func:`resolve`); probe_q: (P, D) probe sampling points (tank frame), m;
+    gauge_x: (G,) gauge positions, m; kind_base, plate, plate_u, plate_dz: (N,) the scene's
+    fields of those names (:class:`mpsjax.scene.Scene`); face_area: (F, N) area (m^2; m per unit
+    width in 2-D) that each first-layer wall particle stands for on the faces x = 0 and x = L."""
 
     kind: jnp.ndarray
     body: jnp.ndarray
     rest: jnp.ndarray
     probe_q: jnp.ndarray
     gauge_x: jnp.ndarray
+    kind_base: jnp.ndarray
+    plate: jnp.ndarray
+    plate_u: jnp.ndarray
+    plate_dz: jnp.ndarray
+    face_area: jnp.ndarray
 
 
 class State(NamedTuple):
@@ -100,7 +112,8 @@ class State(NamedTuple):
 
 
 class Observables(NamedTuple):
-    """Per-step records: probes (P,) Pa; gauges (G,) m; front_x m; max_speed m/s; cfl; cg_iters;
+    """Per-step records: probes (P,) Pa; gauges (G,) m; front_x m; wall_force (2,) pressure force
+    on the faces x = 0 and x = L (outward positive; N per m of width in 2-D, N in 3-D); max_speed m/s; cfl; cg_iters;
     cg_residual; n_surface; failure flags nan, escaped (count), overflow, cg_fail, cfl_fail; and
     nbr_max, cell_max: the largest neighbour count and cell occupancy (to re-size on overflow);
     bad_index, bad_pos: the first particle beyond a wall or with a non-finite position, else -1."""
@@ -108,6 +121,7 @@ class Observables(NamedTuple):
     probes: jnp.ndarray
     gauges: jnp.ndarray
     front_x: jnp.ndarray
+    wall_force: jnp.ndarray
     max_speed: jnp.ndarray
     cfl: jnp.ndarray
     cg_iters: jnp.ndarray
@@ -150,9 +164,9 @@ def shift(pr: ops.Pairs, fvec, surface, fluid, coef: float, max_shift: float, l0
     Each shift is capped at max_shift (m). Returns (N, D) displacements, m."""
     gc = (dim / n0) * jnp.sum((pr.w_nd / pr.r2)[..., None] * pr.rij, axis=1)
     dr = -coef * l0**2 * gc
-    nrm = fvec / jnp.maximum(jnp.linalg.norm(fvec, axis=1, keepdims=True), 1e-30)
+    nrm = fvec / jnp.maximum(ops.norm(fvec, axis=1, keepdims=True), 1e-30)
     dr = jnp.where(surface[:, None], dr - jnp.sum(dr * nrm, 1, keepdims=True) * nrm, dr)
-    mag = jnp.linalg.norm(dr, axis=1, keepdims=True)
+    mag = ops.norm(dr, axis=1, keepdims=True)
     dr = dr * jnp.minimum(1.0, max_shift / jnp.maximum(mag, 1e-30))
     return jnp.where(fluid[:, None], dr, 0.0)
 
@@ -166,12 +180,19 @@ def free_surface(fvec, n_star, fluid, wall, st: Static):
     Walls: 'F_or_nd' catches dry wall particles at the contact line and in concave corners that
     the vector test misses.  Particles with n* < 0.5 n0 (isolated, splashing) are always surface.
     """
-    f_test = jnp.linalg.norm(fvec, axis=1) > st.surface_threshold * st.ref.f0
+    f_test = ops.norm(fvec, axis=1) > st.surface_threshold * st.ref.f0
     nd_test = n_star < st.surface_nd_beta * st.ref.n0_nd
     rule_f = {"F": f_test, "F_and_nd": f_test & nd_test, "F_or_nd": f_test | nd_test}[st.surface_fluid]
     rule_w = {"F": f_test, "F_or_nd": f_test | nd_test}[st.surface_wall]
     isolated = n_star < 0.5 * st.ref.n0_nd
     return jnp.where(fluid, rule_f, jnp.where(wall, rule_w, False)) | isolated
+
+
+def resolve(consts: Consts, params: Params, st: Static) -> Consts:
+    """Consts with kind and rest for the plates placed at params.baffles (traced)."""
+    kind, rest = baffles_mod.place(consts.kind_base, consts.rest, consts.plate, consts.plate_u, consts.plate_dz,
+                                   params.baffles, st.baffle_windows, st.l0)
+    return consts._replace(kind=kind, rest=rest)
 
 
 def make_step(st: Static):
@@ -180,6 +201,7 @@ def make_step(st: Static):
     D = st.dim
 
     def step(state: State, params: Params, consts: Consts):
+        consts = resolve(consts, params, st)
         dt = jnp.asarray(st.dt, state.pos.dtype)
         kind = consts.kind
         fluid, wall, dummy = kind == FLUID, kind == WALL, kind == DUMMY
@@ -259,7 +281,7 @@ def make_step(st: Static):
             r_new = r_new + shift(pr, fvec, surface, fluid, st.shifting, st.shifting_max, st.l0, D, ref.n0_nd)
 
         # observables and checks
-        speed = jnp.where(fluid, jnp.linalg.norm(u_new, axis=1), 0.0)
+        speed = jnp.where(fluid, ops.norm(u_new, axis=1), 0.0)
         max_speed = jnp.max(speed)
         cfl = max_speed * dt / st.l0
         rt = motion.to_tank_frame(r_new, t1, mp)
@@ -273,7 +295,8 @@ def make_step(st: Static):
         bad_index = jnp.where(jnp.any(bad), jnp.argmax(bad), -1).astype(jnp.int32)
         nan = ~(jnp.all(finite_r) & jnp.all(jnp.isfinite(p)))
         cg_fail = (info.iterations >= st.cg_max_iter) & (info.residual > st.cg_tol)
-        obs = Observables(obs_p, gauges, front, max_speed, cfl, info.iterations, info.residual,
+        wall_force = consts.face_area @ p
+        obs = Observables(obs_p, gauges, front, wall_force, max_speed, cfl, info.iterations, info.residual,
                           jnp.sum(surface & fluid).astype(jnp.int32), nan, escaped, nbr.overflow, cg_fail,
                           cfl > st.cfl_max, jnp.max(nbr.count), nbr.max_cell, bad_index,
                           r_new[jnp.maximum(bad_index, 0)])

@@ -11,3 +11,26 @@ fill_depth = 0.2
 [solver]
 dt = 1e-3
 """
+
+# the reference study's Case 2 (configs/study_case2.toml: baffle on the left wall) coarsened for
+# design tests: l0 = 0.02 (about 700 fluid particles), a 2-degree roll, 0.25 s after a 0.2 s
+# relaxed start, float64.  Shared by test_sweep, test_gradients, test_optimize and the notebook
+# test, so they share one compilation.
+DESIGN_OVERRIDES = {
+    "l0": 0.02, "baffles.0.thickness": 0.02, "baffles.0.height": 0.15, "solver.dt": 1e-3,
+    "run.end_time": 0.25, "run.settle_time": 0.2, "run.output_interval": 0.01, "run.peak_after": 0.05,
+    "motion.roll_amplitude": 2.0, "solver.precision": "float64", "run.progress": False,
+}
+
+
+def design_config(**extra):
+    """configs/study_case2.toml with DESIGN_OVERRIDES (and extra overrides, dotted keys as kwargs
+    with '__' for '.')."""
+    import os
+
+    from mpsjax import config
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    ov = dict(DESIGN_OVERRIDES)
+    ov.update({k.replace("__", "."): v for k, v in extra.items()})
+    return config.load(os.path.join(root, "configs", "study_case2.toml"), ov)

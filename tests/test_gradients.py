@@ -1,0 +1,60 @@
+"""Design gradients (mpsjax.gradients) against central finite differences of the same objective.
+
+Reference: the secant (J(h + dh) - J(h - dh)) / (2 dh) of the full nonlinear run, float64, with
+dh = 1e-7 m, small enough that no discrete switch (surface flag, hidden site) fires between the
+two runs (at dh = 1e-5 they already differ).  Forward and reverse mode must match it within 5 %
+over a short horizon (0.15 s after a 0.05 s relaxed start, 2-D, l0 = 0.02; measured: within 1e-8).
+Over longer horizons the two part (experiments/gradient_horizon.py)."""
+import json
+import os
+
+import pytest
+
+from mpsjax import cli, gradients
+from mpsjax.config import ConfigError
+
+from scenes import DESIGN_OVERRIDES, design_config
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+KEY = "baffles.0.height"
+SHORT = {"run.settle_time": 0.05, "run.end_time": 0.15, "run.peak_after": 0.02}
+
+
+def short_config():
+    return design_config(**{k.replace(".", "__"): v for k, v in SHORT.items()})
+
+
+@pytest.fixture(scope="module")
+def fd():
+    return gradients.finite_difference(short_config(), KEY, "peak:P1", 1e-7)
+
+
+def test_forward_mode_matches_finite_difference(fd, capsys):
+    """`mpsjax grad ... --mode forward` (in-process): JSON last line with value and grad."""
+    args = ["grad", os.path.join(ROOT, "configs", "study_case2.toml"), "--param", KEY, "--objective", "peak:P1"]
+    for k, v in {**DESIGN_OVERRIDES, **SHORT}.items():
+        args += ["--set", f"{k}={json.dumps(v) if not isinstance(v, bool) else str(v).lower()}"]
+    assert cli.main(args) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert fd["status"] == ["ok", "ok"]
+    assert out["status"] == "ok" and out["value"] == pytest.approx(0.5 * (fd["value_minus"] + fd["value_plus"]), rel=1e-6)
+    assert abs(fd["fd"]) > 100.0  # a real slope (Pa/m), not a flat objective
+    assert out["grad"] == pytest.approx(fd["fd"], rel=0.05)
+
+
+@pytest.mark.slow
+def test_reverse_mode_matches_finite_difference(fd):
+    """jax.grad of the whole run, with jax.checkpoint on chunks and steps."""
+    r = gradients.reverse(short_config(), [KEY], "peak:P1")[0]
+    assert r["status"] == "ok"
+    assert r["grad"][0] == pytest.approx(fd["fd"], rel=0.05)
+
+
+def test_gradient_errors():
+    cfg = design_config()
+    with pytest.raises(ConfigError, match="--param"):
+        gradients.forward(cfg, ["solver.dt"], "peak:P1")
+    with pytest.raises(ConfigError, match="--objective"):
+        gradients.forward(cfg, [KEY], "peak:P7")
+    with pytest.raises(ConfigError, match="--remat"):
+        gradients.reverse(cfg, [KEY], "peak:P1", remat="sometimes")
