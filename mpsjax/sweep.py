@@ -214,6 +214,7 @@ def run_members(cfg: Config, params_b, *, tangents=None, devices=None, progress:
     status, message = ["ok"] * Mp, [""] * Mp
     alive = np.ones(Mp, bool)
     steps_done = np.zeros(Mp, np.int64)
+    last_note = [0.0]
     recorded = np.zeros(Mp, np.int64)  # good steps recorded (a failed member's include its last chunk's)
     run_s = 0.0
 
@@ -298,7 +299,8 @@ def run_members(cfg: Config, params_b, *, tangents=None, devices=None, progress:
                 if n_tan:
                     selt = _put(keep, NamedSharding(mesh, P("batch")))
                     d_fl = jax.tree.map(lambda a, b: jnp.where(selt.reshape((1, -1) + (1,) * (a.ndim - 2)), a, b), tans_dev[0], d_fl)
-            if progress and record_from is not None:
+            if progress and record_from is not None and (time.perf_counter() - last_note[0] > 5.0 or not (alive & (steps_done < target)).any()):
+                last_note[0] = time.perf_counter()
                 _note(f"sweep: t = {steps_done[alive].min(initial=target) * dt:.3f}/{n_total * dt:.3f} s, "
                       f"{int(alive[:M].sum())}/{M} members running")
 

@@ -13,12 +13,13 @@ dt = 1e-3
 """
 
 # the reference study's Case 2 (configs/study_case2.toml: baffle on the left wall) coarsened for
-# design tests: l0 = 0.02 (about 700 fluid particles), a 2-degree roll, 0.25 s after a 0.2 s
-# relaxed start, float64.  Shared by test_sweep, test_gradients, test_optimize and the notebook
+# design tests: l0 = 0.02 (about 700 fluid particles), a 2-degree roll, 0.15 s after a 0.05 s
+# relaxed start (short: the equivalence and gradient checks need no settled pressure, and design
+# gradients part from finite differences over longer horizons), float64.  Shared by test_sweep, test_gradients, test_optimize and the notebook
 # test, so they share one compilation.
 DESIGN_OVERRIDES = {
     "l0": 0.02, "baffles.0.thickness": 0.02, "baffles.0.height": 0.15, "solver.dt": 1e-3,
-    "run.end_time": 0.25, "run.settle_time": 0.2, "run.output_interval": 0.01, "run.peak_after": 0.05,
+    "run.end_time": 0.15, "run.settle_time": 0.05, "run.output_interval": 0.01, "run.peak_after": 0.02,
     "motion.roll_amplitude": 2.0, "solver.precision": "float64", "run.progress": False,
 }
 

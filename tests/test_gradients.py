@@ -17,22 +17,17 @@ from scenes import DESIGN_OVERRIDES, design_config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 KEY = "baffles.0.height"
-SHORT = {"run.settle_time": 0.05, "run.end_time": 0.15, "run.peak_after": 0.02}
-
-
-def short_config():
-    return design_config(**{k.replace(".", "__"): v for k, v in SHORT.items()})
 
 
 @pytest.fixture(scope="module")
 def fd():
-    return gradients.finite_difference(short_config(), KEY, "peak:P1", 1e-7)
+    return gradients.finite_difference(design_config(), KEY, "peak:P1", 1e-7)
 
 
 def test_forward_mode_matches_finite_difference(fd, capsys):
     """`mpsjax grad ... --mode forward` (in-process): JSON last line with value and grad."""
     args = ["grad", os.path.join(ROOT, "configs", "study_case2.toml"), "--param", KEY, "--objective", "peak:P1"]
-    for k, v in {**DESIGN_OVERRIDES, **SHORT}.items():
+    for k, v in DESIGN_OVERRIDES.items():
         args += ["--set", f"{k}={json.dumps(v) if not isinstance(v, bool) else str(v).lower()}"]
     assert cli.main(args) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -45,7 +40,7 @@ def test_forward_mode_matches_finite_difference(fd, capsys):
 @pytest.mark.slow
 def test_reverse_mode_matches_finite_difference(fd):
     """jax.grad of the whole run, with jax.checkpoint on chunks and steps."""
-    r = gradients.reverse(short_config(), [KEY], "peak:P1")[0]
+    r = gradients.reverse(design_config(), [KEY], "peak:P1")[0]
     assert r["status"] == "ok"
     assert r["grad"][0] == pytest.approx(fd["fd"], rel=0.05)
 

@@ -88,7 +88,7 @@ jax.config.update("jax_enable_x64", True)
 from mpsjax import simulate, sweep
 from scenes import design_config
 simulate.enable_compilation_cache({cache!r})
-cfg = design_config(**{{"run__end_time": 0.1, "run__settle_time": 0.05}})
+cfg = design_config(**{{"run__end_time": 0.1}})
 vals = [0.09, 0.15, 0.21]
 two = sweep.sweep(cfg, "baffles.0.height", vals, plot=False)
 one = sweep.sweep(cfg, "baffles.0.height", vals, devices=jax.devices()[:1], plot=False)

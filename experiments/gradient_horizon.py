@@ -1,0 +1,111 @@
+"""Where design gradients stop being trustworthy: forward-mode AD against central finite
+differences of the smooth peak of P1 with respect to baffle height, as the horizon grows and as
+the smoothing temperature changes.
+
+One forward-mode run (the tangent pushed through every step) and one two-member run (h - dh,
+h + dh) to the longest horizon give every shorter horizon too: the objective over a horizon T is
+the smooth peak over [run.peak_after, T] of the same trajectory.  Writes
+``gradient_horizon.csv`` (horizon, temperature, value, AD, FD for each dh, relative gaps) and
+``gradient_horizon.png`` under --out, and prints the table.
+
+    python experiments/gradient_horizon.py --max-horizon 10 --out experiments/results/gradient_horizon
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from mpsjax import config, gradients, objectives, simulate, sweep  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+KEY = "baffles.0.height"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default=os.path.join(ROOT, "configs", "study_case2.toml"))
+    ap.add_argument("--l0", type=float, default=0.02)
+    ap.add_argument("--max-horizon", type=float, default=10.0)
+    ap.add_argument("--horizons", default="0.15,0.25,0.5,1,2,5,10")
+    ap.add_argument("--temperatures", default="10,50,250")
+    ap.add_argument("--dh", default="1e-7,1e-5,1e-3")
+    ap.add_argument("--roll", type=float, default=2.0, help="roll amplitude, degrees")
+    ap.add_argument("--out", default=os.path.join(ROOT, "experiments", "results", "gradient_horizon"))
+    a = ap.parse_args(argv)
+    simulate.enable_compilation_cache()
+    T = a.max_horizon
+    cfg = config.load(a.config, {"l0": a.l0, "baffles.0.thickness": max(0.014, a.l0), "baffles.0.height": 0.15,
+                                 "solver.dt": 1e-3 if a.l0 >= 0.015 else 5e-4, "run.end_time": T, "run.settle_time": 0.05,
+                                 "run.output_interval": 0.01, "run.peak_after": 0.02, "motion.roll_amplitude": a.roll,
+                                 "solver.precision": "float64", "run.progress": False})
+    horizons = [h for h in (float(v) for v in a.horizons.split(",")) if h <= T + 1e-9]
+    temps = [float(v) for v in a.temperatures.split(",")]
+    dhs = [float(v) for v in a.dh.split(",")]
+    t0 = time.perf_counter()
+    base, _ = gradients._base(cfg, [KEY])
+    ad = sweep.run_members(cfg, base, tangents=gradients.directions(cfg, [KEY], 1))
+    h0 = 0.15
+    vals = [v for dh in dhs for v in (h0 - dh, h0 + dh)]
+    fd = sweep.run_members(cfg, sweep.stack_params(cfg, KEY, vals))
+    wall = time.perf_counter() - t0
+    obj = objectives.parse(cfg, "peak:P1")
+    dt = cfg.solver.dt
+    rows = []
+    import jax
+    import jax.numpy as jnp
+    for H in horizons:
+        n = int(round(H / dt))
+        for tau in temps:
+            f = lambda p, w: objectives.evaluate(obj, cfg, p[:n], w[:n], (cfg.run.peak_after, H), tau)
+            pr, wf = ad.obs["probes"][0], ad.obs["wall_force"][0]
+            val, g = jax.jvp(f, (jnp.asarray(pr), jnp.asarray(wf)),
+                             (jnp.asarray(ad.tangents["probes"][0, 0]), jnp.asarray(ad.tangents["wall_force"][0, 0])))
+            row = {"horizon_s": H, "temperature_Pa": tau, "value_Pa": float(val), "ad_Pa_per_m": float(g),
+                   "ok": all(s == "ok" for s in fd.status) and ad.status[0] == "ok"}
+            for k, dh in enumerate(dhs):
+                jm = float(f(fd.obs["probes"][2 * k], fd.obs["wall_force"][2 * k]))
+                jp = float(f(fd.obs["probes"][2 * k + 1], fd.obs["wall_force"][2 * k + 1]))
+                d = (jp - jm) / (2 * dh)
+                row[f"fd_{dh:g}"] = d
+                row[f"gap_{dh:g}"] = abs(float(g) - d) / max(abs(d), 1e-30)
+            rows.append(row)
+    os.makedirs(a.out, exist_ok=True)
+    with open(os.path.join(a.out, "gradient_horizon.csv"), "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    print(f"l0 = {a.l0}, roll {a.roll} deg, horizons to {T} s; runs took {wall:.0f} s")
+    print("| horizon (s) | tau (Pa) | J (Pa) | AD (Pa/m) | " + " | ".join(f"FD dh={dh:g}" for dh in dhs) + " | " +
+          " | ".join(f"gap dh={dh:g}" for dh in dhs) + " |")
+    print("|" + "---|" * (4 + 2 * len(dhs)))
+    for r in rows:
+        print(f"| {r['horizon_s']:g} | {r['temperature_Pa']:g} | {r['value_Pa']:.1f} | {r['ad_Pa_per_m']:.4g} | " +
+              " | ".join(f"{r[f'fd_{dh:g}']:.4g}" for dh in dhs) + " | " + " | ".join(f"{r[f'gap_{dh:g}']:.2g}" for dh in dhs) + " |")
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, len(temps), figsize=(4 * len(temps), 3.6), squeeze=False, sharey=True)
+    for ax, tau in zip(axes[0], temps):
+        rr = [r for r in rows if r["temperature_Pa"] == tau]
+        Hs = [r["horizon_s"] for r in rr]
+        for dh in dhs:
+            ax.loglog(Hs, [max(r[f"gap_{dh:g}"], 1e-12) for r in rr], "o-", label=f"dh = {dh:g} m")
+        ax.axhline(0.05, color="gray", ls="--", lw=0.8)
+        ax.set_title(f"tau = {tau:g} Pa", fontsize=9)
+        ax.set_xlabel("horizon (s)")
+        ax.grid(alpha=0.3, which="both")
+    axes[0, 0].set_ylabel("|AD - FD| / |FD|")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(os.path.join(a.out, "gradient_horizon.png"), dpi=130)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

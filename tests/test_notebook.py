@@ -1,0 +1,22 @@
+"""experiments/baffle_design.ipynb runs top to bottom (its code cells, in order, in one namespace,
+with the non-interactive matplotlib backend), so the notebook a user opens is one that works."""
+import json
+import os
+
+import matplotlib
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.mark.slow
+def test_baffle_design_notebook_runs(monkeypatch):
+    matplotlib.use("Agg")
+    monkeypatch.setenv("MPSJAX_ROOT", ROOT)
+    nb = json.load(open(os.path.join(ROOT, "experiments", "baffle_design.ipynb")))
+    ns = {"__name__": "__notebook__"}
+    for i, cell in enumerate(nb["cells"]):
+        if cell["cell_type"] == "code":
+            exec(compile("".join(cell["source"]), f"baffle_design.ipynb cell {i}", "exec"), ns)
+    assert ns["opt"]["best"] is not None
+    assert all(m["status"] == "ok" for m in ns["res"]["members"])
