@@ -98,11 +98,7 @@ def _total_fn(cfg: Config, st: Static, keys: tuple, objective: str, window, temp
     """theta (K,) -> (objective, aux): the whole run (relaxed start included) as one function."""
     obj = objectives.parse(cfg, objective)
     dt = cfg.solver.dt
-    n_total = int(round(cfg.run.end_time / dt))
-    settle = int(round(cfg.run.settle_time / dt))
-    m_out = max(1, int(round(cfg.run.output_interval / dt)))
-    L = cfg.run.chunk_steps or m_out * math.ceil(100 / m_out)
-    L = m_out * math.ceil(L / m_out)
+    n_total, settle, _, L = simulate.step_counts(cfg)
     chunk = simulate.make_chunk(st, L, remat=remat in ("step", "both"))
     _, base, consts, _ = simulate.split(cfg, spec=st.spec)
 

@@ -204,6 +204,17 @@ def prepare(cfg: Config) -> Prepared:
     return Prepared(cfg, sc, st, params, consts, init_state(st, consts, params, t0))
 
 
+def step_counts(cfg: Config) -> tuple[int, int, int, int]:
+    """(n_total, settle, m, chunk_len): steps to run.end_time, steps of the relaxed start, steps per
+    output interval, and steps per compiled chunk (run.chunk_steps or about 100, a multiple of m)."""
+    dt = cfg.solver.dt
+    n_total = int(round(cfg.run.end_time / dt))
+    settle = int(round(cfg.run.settle_time / dt))
+    m = max(1, int(round(cfg.run.output_interval / dt)))
+    chunk_len = cfg.run.chunk_steps or m * math.ceil(100 / m)
+    return n_total, settle, m, m * math.ceil(chunk_len / m)
+
+
 def make_chunk(st: Static, length: int, remat: bool = False):
     """``chunk(state, params, consts, n_total) -> (state, Observables stacked (length, ...))``: a
     ``lax.scan`` of ``length`` steps; steps numbered n_total and beyond are skipped (state unchanged,
@@ -416,10 +427,7 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None, resume: bool = 
 
     wall0 = time.perf_counter()
     dt = cfg.solver.dt
-    n_total = int(round(cfg.run.end_time / dt))
-    m = max(1, int(round(cfg.run.output_interval / dt)))
-    chunk_len = cfg.run.chunk_steps or m * math.ceil(100 / m)
-    chunk_len = m * math.ceil(chunk_len / m)
+    n_total, settle_steps, m, chunk_len = step_counts(cfg)
     names = [p.name for p in cfg.probes]
     gnames = [g.name for g in cfg.gauges]
     columns = ["time", *names, "front_x", *gnames, "max_speed", "cg_iters", "n_surface"]
@@ -448,7 +456,6 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None, resume: bool = 
     counts = sc.counts()
     n_active = counts["fluid"] + counts["wall"] + counts["dummy"]
     snap_steps = snapshot_steps(cfg, n_total, m)
-    settle_steps = int(round(cfg.run.settle_time / dt))
     if meta is None:
         state = init_state(st, consts, params, -settle_steps * dt)
     else:

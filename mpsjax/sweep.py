@@ -171,11 +171,7 @@ def run_members(cfg: Config, params_b, *, tangents=None, devices=None, progress:
     no tape).  devices: the devices of the mesh (default all).  Returns a :class:`MemberRun`.
     """
     dt = cfg.solver.dt
-    n_total = int(round(cfg.run.end_time / dt))
-    settle = int(round(cfg.run.settle_time / dt))
-    m_out = max(1, int(round(cfg.run.output_interval / dt)))
-    length = cfg.run.chunk_steps or m_out * math.ceil(100 / m_out)
-    length = m_out * math.ceil(length / m_out)
+    n_total, settle, _, length = simulate.step_counts(cfg)
     if st is None or consts is None:
         st, _, consts, _ = simulate.split(cfg)
     M = int(jax.tree.leaves(params_b)[0].shape[0])
