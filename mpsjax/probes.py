@@ -19,7 +19,12 @@ from .operators import norm
 
 
 def sampling_points(cfg, extent: np.ndarray) -> np.ndarray:
-    """(P, D) sampling points, m, tank frame: each probe moved offset*l0 along its wall's inward normal."""
+    """(P, D) sampling points, m, tank frame: each probe moved offset*l0 along its wall's inward
+    normal.  extent: the scene's tank size (D,); a probe on a far face of the config's tank moves
+    onto the scene's face (they differ where the config's size is not a whole number of l0)."""
+    from .scene import config_extent
+
+    true = config_extent(cfg)
     pts = []
     for pr in cfg.probes:
         q = np.array(pr.position, float)
@@ -29,7 +34,8 @@ def sampling_points(cfg, extent: np.ndarray) -> np.ndarray:
             if abs(q[a]) < 1e-9:
                 n[a] = 1.0
                 break
-            if abs(q[a] - extent[a]) < 1e-9:
+            if abs(q[a] - true[a]) < 1e-9 or abs(q[a] - extent[a]) < 1e-9:
+                q[a] = extent[a]
                 n[a] = -1.0
                 break
         pts.append(q + cfg.probe.offset * cfg.l0 * n)

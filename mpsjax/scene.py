@@ -3,8 +3,12 @@
 Geometry (SCENES.md): the tank's inner box is [0, L] x [0, H] (2-D, axes x and vertical) or
 [0, L] x [0, B] x [0, H] (3-D).  Lattice sites sit at (i + 1/2) l0 from the faces, so the first fluid
 row is l0/2 from a wall face and solid layer k (k = 1, 2, ...) at (k - 1/2) l0 outside it.  Where an
-extent is not a whole number of l0 the fluid fills the whole cells that fit (the gap at the far wall
-is between l0 and 2 l0) and the far wall sits at its true position.  A fluid box holds the lattice
+extent is not a whole number of l0 the scene's tank is the config's rounded to the nearest whole
+number of cells (:func:`extent_of`; at most l0/2 per axis: 0.917 x 0.623 m for the 0.92 x 0.62 tank
+at l0 = 0.007), so that the far walls continue the lattice.  (Keeping the far wall at its true
+position left a gap of 1-2 l0 between the last fluid column and the wall, and a floor of wall
+particles 1.4 l0 apart under it, through which still water leaked at the corner within 0.05 s.)
+Probes on a far face move with it.  A fluid box holds the lattice
 sites whose centres lie inside it, so the water depth is a whole number of l0 (the nearest at or
 below half a cell above the fill depth: 0.31 m at l0 = 0.01 is 31 rows; at l0 = 0.02, 15 rows).
 
@@ -65,10 +69,17 @@ class Scene(NamedTuple):
         return {KIND_NAMES[k]: int((self.kind == k).sum()) for k in KIND_NAMES}
 
 
-def extent_of(cfg: Config) -> np.ndarray:
-    """Inner tank size (D,), m: (L, H) in 2-D, (L, B, H) in 3-D."""
+def config_extent(cfg: Config) -> np.ndarray:
+    """The config's inner tank size (D,), m: (L, H) in 2-D, (L, B, H) in 3-D."""
     t = cfg.tank
     return np.array([t.length, t.width, t.height] if cfg.dim == 3 else [t.length, t.height])
+
+
+def extent_of(cfg: Config) -> np.ndarray:
+    """The scene's inner tank size (D,), m: the config's, each axis rounded to the nearest whole
+    number of l0 (the same where it already is one)."""
+    ext = config_extent(cfg)
+    return np.maximum(np.round(ext / cfg.l0), 1.0) * cfg.l0
 
 
 def layer_counts(cfg: Config) -> tuple[int, int]:
