@@ -158,7 +158,8 @@ def _batched_fns(st: Static, length: int, n_tan: int):
         v_chunk = jax.jit(jax.vmap(chunk, in_axes=(0, 0, None, 0)))
     else:
         v_chunk = jax.jit(jax.vmap(chunk_tan, in_axes=(0, 0, None, 0, 1, 1), out_axes=(0, 0, 1)))
-    return v_init, v_chunk, v_rebuild, v_init_tan
+    v_kinds = jax.jit(jax.vmap(lambda params, consts: resolve(consts, params, st).kind, in_axes=(0, None)))
+    return v_init, v_chunk, v_rebuild, v_init_tan, v_kinds
 
 
 def run_members(cfg: Config, params_b, *, tangents=None, devices=None, progress: bool = False,
@@ -193,9 +194,9 @@ def run_members(cfg: Config, params_b, *, tangents=None, devices=None, progress:
 
     compile_s = 0.0
     t_c = time.perf_counter()
-    v_init, v_chunk, v_rebuild, v_init_tan = _batched_fns(st, length, n_tan)
+    v_init, v_chunk, v_rebuild, v_init_tan, v_kinds = _batched_fns(st, length, n_tan)
     state = v_init(params_b, consts, jnp.asarray(-settle * dt, consts.rest.dtype))
-    kinds = np.asarray(_get(jax.jit(jax.vmap(lambda p: resolve(consts, p, st).kind))(params_b)))
+    kinds = np.asarray(_get(v_kinds(params_b, consts)))
     n_active = (kinds != scene_mod.INACTIVE).sum(axis=1)[:M]
     d_fl = None
     if n_tan:
@@ -234,7 +235,7 @@ def run_members(cfg: Config, params_b, *, tangents=None, devices=None, progress:
             spec = neighbors.grow(st.spec, neighbors.NeighborList(None, np.asarray(obs_h.nbr_max), np.asarray(obs_h.cell_max), None))
             st = st._replace(spec=spec)
             t_c = time.perf_counter()
-            v_init, v_chunk, v_rebuild, v_init_tan = _batched_fns(st, length, n_tan)
+            v_init, v_chunk, v_rebuild, v_init_tan, _ = _batched_fns(st, length, n_tan)
             state = v_rebuild(state, params, consts)
             compile_s += time.perf_counter() - t_c
             _note(f"neighbour list overflow: re-allocated (capacity {spec.capacity}, cell capacity {spec.cell_capacity})")
@@ -338,6 +339,12 @@ def series_rows(values: np.ndarray, n_steps: int, m: int, dt: float) -> tuple[np
     return t, out
 
 
+def row_steps(status: str, n: int, m: int) -> int:
+    """Steps that make series rows: all n of a finished member (a last partial interval
+    included), only whole output intervals of an unstable one (as ``mpsjax run`` writes them)."""
+    return n if status == "ok" else (n // m) * m
+
+
 def member_summary(cfg: Config, run: MemberRun, i: int) -> dict:
     """Peaks (of output-interval means after run.peak_after, as ``mpsjax run`` reports them), raw
     peaks, mean wall forces, CG and CFL statistics of member i."""
@@ -346,8 +353,7 @@ def member_summary(cfg: Config, run: MemberRun, i: int) -> dict:
     n = int(run.steps[i])
     names = [p.name for p in cfg.probes]
     o = run.obs
-    n_rows = math.ceil(n / m) if run.status[i] == "ok" else n // m
-    t_rows, pr = series_rows(o["probes"][i], n_rows * m if run.status[i] != "ok" else n, m, dt)
+    t_rows, pr = series_rows(o["probes"][i], row_steps(run.status[i], n, m), m, dt)
     late = t_rows >= cfg.run.peak_after
     t_steps = (1 + np.arange(n)) * dt
     late_s = t_steps >= cfg.run.peak_after
@@ -405,8 +411,7 @@ def sweep(cfg: Config, key: str, values, out_dir: str | None = None, *, batch: i
             s["value"] = float(v)
             members.append(s)
             n = int(res.steps[i])
-            n_rows = math.ceil(n / m) if res.status[i] == "ok" else n // m
-            nn = n if res.status[i] == "ok" else n_rows * m
+            nn = row_steps(res.status[i], n, m)
             t, pr = series_rows(res.obs["probes"][i], nn, m, dt)
             _, fx = series_rows(res.obs["front_x"][i], nn, m, dt)
             _, fw = series_rows(res.obs["wall_force"][i], nn, m, dt)
