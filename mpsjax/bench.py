@@ -67,6 +67,21 @@ def bench_case(cfg: config.Config, steps: int, repeats: int) -> dict:
             "share_neighbors": t_nbr / t_step, "share_solve": share_solve}
 
 
+def scaling(rows: list[dict]) -> list[str]:
+    """Per precision: how the cost per particle-step grows from the smallest to the largest scene
+    (with the CG iterations beside it, since they grow with resolution). Lines of text."""
+    out = []
+    for prec in sorted({r["precision"] for r in rows}):
+        rs = sorted((r for r in rows if r["precision"] == prec), key=lambda r: r["particles"])
+        if len(rs) < 2:
+            continue
+        a, b = rs[0], rs[-1]
+        ratio = a["particle_steps_per_s"] / b["particle_steps_per_s"]
+        out.append(f"{prec}: cost per particle-step grows {ratio:.2f} times from {a['particles']} to {b['particles']} "
+                   f"particles; CG iterations per step {a['cg_iters_mean']:.1f} -> {b['cg_iters_mean']:.1f}")
+    return out
+
+
 def table(rows: list[dict]) -> str:
     """Markdown table of benchmark rows."""
     head = ("| l0 | precision | particles (fluid) | compile s | ms/step (std) | particle-steps/s (std) | "
@@ -94,6 +109,8 @@ def main(args) -> int:
     dev = jax.devices()[0]
     print(f"device: {dev.platform} ({dev.device_kind}), {os.cpu_count()} CPUs, {platform.processor() or platform.machine()}")
     print(table(rows))
+    for line in scaling(rows):
+        print(line)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=FIELDS)

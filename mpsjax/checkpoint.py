@@ -165,7 +165,9 @@ def spec_from_json(d: dict) -> neighbors.NeighborSpec:
     """Inverse of :func:`spec_to_json`: the identical (equal, equally hashed) NeighborSpec."""
     return neighbors.NeighborSpec(dim=int(d["dim"]), cutoff=float(d["cutoff"]), lo=tuple(float(x) for x in d["lo"]),
                                   n_cells=tuple(int(x) for x in d["n_cells"]), cell_size=float(d["cell_size"]),
-                                  cell_capacity=int(d["cell_capacity"]), capacity=int(d["capacity"]))
+                                  cell_capacity=int(d["cell_capacity"]), capacity=int(d["capacity"]),
+                                  short_cutoff=float(d.get("short_cutoff", 0.0)),
+                                  short_capacity=int(d.get("short_capacity", 0)))
 
 
 def stats_to_json(stats: dict) -> dict:

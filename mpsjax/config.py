@@ -77,6 +77,8 @@ SECTIONS: dict[str, dict[str, F]] = {
         "density_source": F("str", "compression", "number-density part of the source: 'full' (n*-n0); 'compression' (max(n*-n0, 0)); 'interior' (full where no free-surface particle is within re_nd, compression only next to the surface, whose deficient support is no density error)", choices=("full", "compression", "interior")),
         "cg_tol": _num("float", 1e-8, "relative residual at which CG stops", lo=0.0, hi=0.1, lo_open=True),
         "cg_max_iter": _num("int", 1000, "CG iteration cap (hitting it is a reported failure)", lo=1, hi=100000),
+        "cg_warm_start": F("bool", True, "start CG from the last step's pressure (false: from zero)"),
+        "cg_preconditioner": F("str", "jacobi", "CG preconditioner: 'jacobi' (the diagonal) or 'none'", choices=("jacobi", "none")),
         "precision": F("str", "float64", "floating-point precision of the particle state", choices=("float32", "float64")),
         "gradient": F("str", "diff", "pressure-gradient pair term: 'sum' (P_j+P_i), 'min' (P_j-min P), 'diff' (P_j-P_i), 'cmps' (P_i+P_j-Pmin_i-Pmin_j)", choices=("sum", "min", "diff", "cmps")),
         "gradient_correction": F("bool", True, "multiply the gradient by the corrective matrix (exact for linear fields)"),

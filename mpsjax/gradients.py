@@ -105,7 +105,7 @@ def _total_fn(cfg: Config, st: Static, keys: tuple, objective: str, window, temp
     def phase(state, params, n_chunks, stop):
         def body(s, _):
             s, o = chunk(s, params, consts, jnp.int32(stop))
-            return s, (o.probes, o.wall_force, failed(o), o.overflow, o.nbr_max, o.cell_max, o.cg_iters)
+            return s, (o.probes, o.wall_force, failed(o), o.overflow, o.nbr_max, o.cell_max, o.cg_iters, o.short_max)
 
         if remat in ("chunk", "both"):
             body = jax.checkpoint(body)
@@ -117,12 +117,12 @@ def _total_fn(cfg: Config, st: Static, keys: tuple, objective: str, window, temp
             params = simulate.with_param(params, cfg, key, theta[k])
         state = simulate.init_state(st, consts, params, -settle * dt)
         bad_s = over_s = jnp.asarray(False)
-        nmax_s = cmax_s = jnp.int32(0)
+        nmax_s = cmax_s = smax_s = jnp.int32(0)
         if settle:
             p_s = params._replace(damping=jnp.asarray(cfg.run.settle_damping, params.damping.dtype))
             state, o = phase(state, p_s, math.ceil(settle / L), settle)
             bad_s, over_s = jnp.any(o[2]), jnp.any(o[3])
-            nmax_s, cmax_s = jnp.max(o[4]), jnp.max(o[5])
+            nmax_s, cmax_s, smax_s = jnp.max(o[4]), jnp.max(o[5]), jnp.max(o[7])
             state = state._replace(t=jnp.zeros_like(state.t), step=jnp.int32(0))
         state, o = phase(state, params, math.ceil(n_total / L), n_total)
         probes = o[0].reshape((-1,) + o[0].shape[2:])[:n_total]
@@ -131,7 +131,8 @@ def _total_fn(cfg: Config, st: Static, keys: tuple, objective: str, window, temp
         value = objectives.evaluate(obj, cfg, probes, wf, window, temperature)
         aux = {"failed": bad_s | jnp.any(bad), "first_bad": jnp.where(jnp.any(bad), jnp.argmax(bad) + 1, -1),
                "overflow": over_s | jnp.any(o[3]), "nbr_max": jnp.maximum(nmax_s, jnp.max(o[4])),
-               "cell_max": jnp.maximum(cmax_s, jnp.max(o[5])), "cg_mean": jnp.mean(o[6].reshape(-1)[:n_total])}
+               "cell_max": jnp.maximum(cmax_s, jnp.max(o[5])), "cg_mean": jnp.mean(o[6].reshape(-1)[:n_total]),
+               "short_max": jnp.maximum(smax_s, jnp.max(o[7]))}
         return value, aux
 
     return total
@@ -160,7 +161,8 @@ def reverse(cfg: Config, keys, objective: str, values=None, *, window=None,
         aux = jax.device_get(aux)
         if not np.any(aux["overflow"]):
             break
-        spec = neighbors.grow(st.spec, neighbors.NeighborList(None, aux["nbr_max"], aux["cell_max"], None))
+        spec = neighbors.grow(st.spec, neighbors.NeighborList(None, aux["nbr_max"], aux["cell_max"], None),
+                              short_max=aux["short_max"])
         st = st._replace(spec=spec)
     out = []
     for i in range(values.shape[0]):

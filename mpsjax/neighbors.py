@@ -53,6 +53,9 @@ class NeighborSpec(NamedTuple):
         cell_size: cell edge length [m], ``>= cutoff``.
         cell_capacity: maximum number of particles stored per cell.
         capacity: ``K``, maximum number of neighbours stored per particle.
+        short_cutoff: radius [m] of the short list (:func:`shorten`), ``<= cutoff``;
+            0 when there is none.
+        short_capacity: ``Ks``, neighbours stored per particle in the short list (0: none).
     """
 
     dim: int
@@ -62,6 +65,8 @@ class NeighborSpec(NamedTuple):
     cell_size: float
     cell_capacity: int
     capacity: int
+    short_cutoff: float = 0.0
+    short_capacity: int = 0
 
 
 class NeighborList(NamedTuple):
@@ -98,7 +103,7 @@ def _sized(value: int, factor: float, minimum: int) -> int:
 
 
 def allocate(positions, active, cutoff, lo, hi, *, capacity_factor=1.3,
-             min_capacity=8) -> NeighborSpec:
+             min_capacity=8, short_cutoff=0.0) -> NeighborSpec:
     """Make a :class:`NeighborSpec` sized for the given configuration (host).
 
     The grid covers the box ``[lo, hi]`` plus one cell of margin on each side;
@@ -115,6 +120,8 @@ def allocate(positions, active, cutoff, lo, hi, *, capacity_factor=1.3,
             cover [m].
         capacity_factor: head-room multiplier for both capacities.
         min_capacity: lower bound for both capacities.
+        short_cutoff: radius [m] of a short list (0 < short_cutoff < cutoff), sized the same
+            way; 0 for none.
 
     Returns:
         The spec (all fields plain Python values).
@@ -141,10 +148,16 @@ def allocate(positions, active, cutoff, lo, hi, *, capacity_factor=1.3,
     spec = NeighborSpec(dim=dim, cutoff=cutoff, lo=grid_lo, n_cells=n_cells,
                         cell_size=cell_size, cell_capacity=1, capacity=1)
     max_cell, max_count = _host_maxima(spec, positions[active])
-    return spec._replace(
+    spec = spec._replace(
         cell_capacity=_sized(max_cell, capacity_factor, min_capacity),
         capacity=_sized(max_count, capacity_factor, min_capacity),
     )
+    short_cutoff = float(short_cutoff)
+    if 0.0 < short_cutoff < cutoff:
+        _, short_count = _host_maxima(spec._replace(cutoff=short_cutoff), positions[active])
+        spec = spec._replace(short_cutoff=short_cutoff,
+                             short_capacity=min(spec.capacity, _sized(short_count, capacity_factor, min_capacity)))
+    return spec
 
 
 def _host_maxima(spec: NeighborSpec, x: np.ndarray, chunk: int = 1 << 15) -> tuple:
@@ -188,7 +201,7 @@ def _host_maxima(spec: NeighborSpec, x: np.ndarray, chunk: int = 1 << 15) -> tup
     return cap, max_count
 
 
-def grow(spec: NeighborSpec, nl: NeighborList, factor=1.5) -> NeighborSpec:
+def grow(spec: NeighborSpec, nl: NeighborList, factor=1.5, short_max=None) -> NeighborSpec:
     """Return a spec with larger buffers after an overflow (host).
 
     Only ``nl.count`` and ``nl.max_cell`` are read (``idx`` / ``overflow`` may
@@ -203,19 +216,26 @@ def grow(spec: NeighborSpec, nl: NeighborList, factor=1.5) -> NeighborSpec:
     ``max_cell / cell_capacity`` (capped at ``3**dim * cell_capacity``, the
     number of candidates, beyond which capacity is useless).  Capacities never
     shrink.  One call is usually enough; callers should still rebuild and
-    repeat while ``overflow`` is set.
+    repeat while ``overflow`` is set.  ``short_max`` (any shape): the largest
+    short-list count seen (:func:`shorten`); the short capacity grows the same
+    way when it is exceeded.
     """
+    if spec.short_capacity and short_max is not None:
+        s_max = int(np.max(np.asarray(short_max), initial=0))
+        if s_max > spec.short_capacity:
+            spec = spec._replace(short_capacity=_sized(s_max, factor, 1))
     max_count = int(np.max(np.asarray(nl.count), initial=0))
     max_cell = int(np.max(np.asarray(nl.max_cell), initial=0))
     cell_over = max_cell > spec.cell_capacity
     if not cell_over and max_count <= spec.capacity:
-        return spec
+        return spec._replace(short_capacity=min(spec.short_capacity, spec.capacity))
     cell_capacity = max(spec.cell_capacity, _sized(max_cell, factor, 1))
     if cell_over:
         max_count = int(math.ceil(max_count * max_cell / spec.cell_capacity))
     capacity = max(spec.capacity,
                    min(_sized(max_count, factor, 1), 3 ** spec.dim * cell_capacity))
-    return spec._replace(cell_capacity=cell_capacity, capacity=capacity)
+    return spec._replace(cell_capacity=cell_capacity, capacity=capacity,
+                         short_capacity=min(spec.short_capacity, capacity))
 
 
 # --------------------------------------------------------------------------
@@ -340,3 +360,19 @@ def _compact(cand: jax.Array, mask: jax.Array, k: int, sentinel) -> jax.Array:
     rows = jnp.arange(n, dtype=jnp.int32)[:, None]
     out = jnp.full((n, k), sentinel, dtype=jnp.int32)
     return out.at[rows, pos].set(cand, mode="drop")
+
+
+def shorten(spec: NeighborSpec, idx, r2):
+    """The short list: the entries of a list (idx (N, K), squared distances r2 (N, K), m^2, at
+    the current positions) closer than ``spec.short_cutoff``, compacted into
+    ``spec.short_capacity`` slots.
+
+    Operators whose kernel reaches only the short radius (number density, gradient, divergence,
+    collision, shifting: re_nd) then loop over Ks slots instead of K (the list is sized for the
+    Laplacian's re_lap, about (re_lap / re_nd)^D times more).  Returns (idx_s (N, Ks) int32 padded
+    with the sentinel N, count (N,) int32: the true number, which exceeds Ks on overflow).
+    """
+    n = idx.shape[0]
+    mask = (idx < n) & (r2 < spec.short_cutoff * spec.short_cutoff)
+    count = jnp.sum(mask, axis=1, dtype=jnp.int32)
+    return _compact(idx, mask, spec.short_capacity, jnp.int32(n)), count

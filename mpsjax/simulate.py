@@ -61,6 +61,7 @@ def _static(cfg: Config, sc: scene_mod.Scene, spec: neighbors.NeighborSpec) -> S
         shifting=s.shifting, shifting_max=s.shifting_max * l0,
         probe_radius=cfg.probe.radius * l0, probe_particles=cfg.probe.particles, cfl_max=s.cfl_max,
         moving=cfg.motion.kind != "none", laplacian_empty=s.laplacian_empty,
+        cg_warm_start=s.cg_warm_start, cg_preconditioner=s.cg_preconditioner,
         baffle_windows=tuple(scene_mod.hidden_window(b.length, b.thickness, l0) for b in cfg.baffles))
 
 
@@ -163,7 +164,8 @@ def split(cfg: Config, sc: scene_mod.Scene | None = None, spec: neighbors.Neighb
     active = sc.kind != scene_mod.INACTIVE
     if spec is None:
         lo, hi = grid_bounds(cfg, sc)
-        spec = neighbors.allocate(sc.pos, active, (cfg.solver.re_lap + cfg.solver.neighbor_skin) * cfg.l0, lo, hi)
+        spec = neighbors.allocate(sc.pos, active, (cfg.solver.re_lap + cfg.solver.neighbor_skin) * cfg.l0, lo, hi,
+                                  short_cutoff=cfg.solver.re_nd * cfg.l0)
     st = _static(cfg, sc, spec)
     params = params_of(cfg)
     q = probes.sampling_points(cfg, sc.extent)
@@ -329,7 +331,7 @@ def _write_snapshot(snaps, state: State, consts: Consts, t: float) -> None:
 def _regrow(st: Static, state: State, consts: Consts, params: Params, obs: Observables, chunk_len: int):
     """Neighbour overflow in a chunk: a larger spec, the state's list rebuilt with it, and the chunk
     compiled for it. Returns (static, state, compiled chunk, compile seconds)."""
-    spec = neighbors.grow(st.spec, neighbors.NeighborList(None, obs.nbr_max, obs.cell_max, None))
+    spec = neighbors.grow(st.spec, neighbors.NeighborList(None, obs.nbr_max, obs.cell_max, None), short_max=obs.short_max)
     st = st._replace(spec=spec)
     state = state._replace(nbr=neighbors.build(spec, state.pos, consts.kind != scene_mod.INACTIVE))
     fn, c_s = compiled_chunk(st, chunk_len, state, params, consts)
@@ -535,6 +537,7 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None, resume: bool = 
         last_ck, last_ck_wall = step0_, time.perf_counter()
 
     bar = Progress(cfg.run.end_time, cfg.run.progress if progress is None else progress)
+    chunk_times = []  # s/step of each full chunk run in this session (for the spread)
     status, message, failure_file = "ok", "finished", None
     if settle_msg is not None:
         status, message, failure_file = "unstable", settle_msg, os.path.basename(failure_path)
@@ -543,7 +546,8 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None, resume: bool = 
         t_chunk = time.perf_counter()
         new_state, obs = fn(state, params, consts, jnp.int32(stop))
         obs = jax.device_get(obs)
-        run_s += time.perf_counter() - t_chunk
+        t_chunk = time.perf_counter() - t_chunk
+        run_s += t_chunk
         n_valid = min(chunk_len, stop - step0)
         obs = Observables(*(np.asarray(a)[:n_valid] for a in obs))
         if obs.overflow.any():  # re-allocate the neighbour list with more room and redo the chunk
@@ -551,6 +555,8 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None, resume: bool = 
             compile_s += c_s
             stats["realloc"] += 1
             continue
+        if n_valid == chunk_len:
+            chunk_times.append(t_chunk / n_valid)
         before = (rows_written, copy.deepcopy(stats), series_peak.copy())  # at this chunk boundary
         bad = np.asarray(failed(obs))
         n_ok = int(np.argmax(bad)) if bad.any() else n_valid
@@ -632,6 +638,11 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None, resume: bool = 
         "settle": {"time_s": cfg.run.settle_time, "steps": settle_steps, "wall_time_s": settle_s},
         "run_time_s": run_s,
         "particle_steps_per_s": n_active * steps / run_s if run_s > 0 else 0.0,
+        "step_time_s": {"median": float(np.median(chunk_times)) if chunk_times else None,
+                        "q25": float(np.percentile(chunk_times, 25)) if chunk_times else None,
+                        "q75": float(np.percentile(chunk_times, 75)) if chunk_times else None,
+                        "chunks": len(chunk_times),
+                        "note": f"wall seconds per step of each full {chunk_len}-step chunk run in this session"},
         "cg_iterations": {"mean": stats["cg_sum"] / steps if steps else 0.0, "max": stats["cg_max"]},
         "worst_cfl": stats["cfl"],
         "worst_residual": stats["res"],

@@ -59,6 +59,8 @@ class Static(NamedTuple):
     cfl_max: float
     moving: bool
     laplacian_empty: str
+    cg_warm_start: bool = True
+    cg_preconditioner: str = "jacobi"
     baffle_windows: tuple = ()
 
 
@@ -115,7 +117,8 @@ class Observables(NamedTuple):
     """Per-step records: probes (P,) Pa; gauges (G,) m; front_x m; wall_force (2,) pressure force
     on the faces x = 0 and x = L (outward positive; N per m of width in 2-D, N in 3-D); max_speed m/s; cfl; cg_iters;
     cg_residual; n_surface; failure flags nan, escaped (count), overflow, cg_fail, cfl_fail; and
-    nbr_max, cell_max: the largest neighbour count and cell occupancy (to re-size on overflow);
+    nbr_max, cell_max, short_max: the largest neighbour count, cell occupancy and short-list count
+    (to re-size on overflow);
     bad_index, bad_pos: the first particle beyond a wall or with a non-finite position, else -1."""
 
     probes: jnp.ndarray
@@ -134,6 +137,7 @@ class Observables(NamedTuple):
     cfl_fail: jnp.ndarray
     nbr_max: jnp.ndarray
     cell_max: jnp.ndarray
+    short_max: jnp.ndarray
     bad_index: jnp.ndarray
     bad_pos: jnp.ndarray
 
@@ -228,15 +232,29 @@ def make_step(st: Static):
         pr = ops.pairs(r_star, nbr.idx, st.re_nd, st.re_lap)
         kind_j = ops.gather(kind, nbr.idx)  # sentinel reads 0 but its weights are 0
         fluid_j, wall_j = (kind_j == FLUID) & pr.valid, (kind_j == WALL) & pr.valid
-        solid_j = ((kind_j == WALL) | (kind_j == DUMMY)) & pr.valid
         if st.collision and st.collision_stage in ("explicit", "both"):
+            solid_j = ((kind_j == WALL) | (kind_j == DUMMY)) & pr.valid
             u_star, r_star = collide(pr, u_star, r_star, fluid, solid_j, st.collision_distance, st.restitution, dt)
             pr = ops.pairs(r_star, nbr.idx, st.re_nd, st.re_lap)
-        n_star = ops.number_density(pr)
-        fvec = ops.surface_vector(pr, D, ref.n0_nd)
+        # the re_nd operators (number density, surface, divergence, gradient, collision,
+        # shifting) read the short list: their weights vanish beyond re_nd
+        if st.spec.short_capacity:
+            s_idx, s_count = neighbors.shorten(st.spec, nbr.idx, pr.r2)
+            prs = ops.pairs(r_star, s_idx, st.re_nd, st.re_nd)
+            kind_s = ops.gather(kind, s_idx)
+            fluid_s, wall_s = (kind_s == FLUID) & prs.valid, (kind_s == WALL) & prs.valid
+            solid_s = ((kind_s == WALL) | (kind_s == DUMMY)) & prs.valid
+            short_max = jnp.max(s_count)
+            short_over = short_max > st.spec.short_capacity
+        else:
+            prs, fluid_s, wall_s = pr, fluid_j, wall_j
+            solid_s = ((kind_j == WALL) | (kind_j == DUMMY)) & pr.valid
+            short_max, short_over = jnp.int32(0), jnp.asarray(False)
+        n_star = ops.number_density(prs)
+        fvec = ops.surface_vector(prs, D, ref.n0_nd)
         surface = free_surface(fvec, n_star, fluid, wall, st)
         unknown = (fluid | wall) & ~surface
-        div = ops.divergence(pr, u_star, D, ref.n0_nd)
+        div = ops.divergence(prs, u_star, D, ref.n0_nd)
 
         # 4. pressure equation, mixed source term
         gamma = params.gamma
@@ -244,7 +262,7 @@ def make_step(st: Static):
         if st.density_source == "compression":
             dn = jnp.maximum(dn, 0.0)
         elif st.density_source == "interior":
-            near_surface = jnp.any(ops.gather(surface, nbr.idx) & (pr.w_nd > 0), axis=1) | surface
+            near_surface = jnp.any(ops.gather(surface, prs.j) & (prs.w_nd > 0), axis=1) | surface
             dn = jnp.where(near_surface, jnp.maximum(dn, 0.0), dn)
         src = (1.0 - gamma) * rho / dt * div - gamma * rho / dt**2 * dn / ref.n0_nd
         b = jnp.where(unknown, -src, 0.0)
@@ -252,33 +270,34 @@ def make_step(st: Static):
         empty_zero = fluid if st.laplacian_empty == "zero" else None
         matvec, diag = ppe.make_operator(pr, unknown, fw_j, ref.lap_coef, rho * params.compressibility / dt**2,
                                          empty_zero, ref.n0_lap)
-        x0 = jnp.where(unknown, state.p, 0.0)
-        p, info = ppe.solve(matvec, b, x0, diag, st.cg_tol, st.cg_max_iter)
+        x0 = jnp.where(unknown, state.p, 0.0) if st.cg_warm_start else jnp.zeros_like(state.p)
+        prec = diag if st.cg_preconditioner == "jacobi" else jnp.ones_like(diag)
+        p, info = ppe.solve(matvec, b, x0, prec, st.cg_tol, st.cg_max_iter)
         p = jnp.where(unknown, p, 0.0)
         if st.clamp_negative:
             p = jnp.maximum(p, 0.0)
 
         # 5. pressure gradient and implicit correction
         if st.wall_pressure == "excluded":
-            gmask = fluid_j
+            gmask = fluid_s
             p_g = p
         else:
-            gmask = fluid_j | wall_j
+            gmask = fluid_s | wall_s
             p_g = jnp.where(wall & (st.wall_pressure == "zero"), 0.0, p)
         gmask = gmask.astype(state.pos.dtype)
         cmat = None
         if st.gradient_correction:
-            cmat = ops.correction_matrix(pr, gmask, D, ref.n0_nd, 0.05 if D == 2 else 0.01)
-        push_only = wall_j if st.wall_pressure == "repulsive" else None
-        grad = ops.pressure_gradient(pr, p_g, gmask, D, ref.n0_nd, st.gradient, cmat, push_only)
+            cmat = ops.correction_matrix(prs, gmask, D, ref.n0_nd, 0.05 if D == 2 else 0.01)
+        push_only = wall_s if st.wall_pressure == "repulsive" else None
+        grad = ops.pressure_gradient(prs, p_g, gmask, D, ref.n0_nd, st.gradient, cmat, push_only)
         u_new = jnp.where(fluid[:, None], u_star - dt / rho * grad, u_star)
         r_new = jnp.where(fluid[:, None], r_star + dt * (u_new - u_star), r_star)
         if st.collision and st.collision_stage in ("final", "both"):
-            pr_new = ops.pairs(r_new, nbr.idx, st.re_nd, st.re_lap)
-            u_new, r_new = collide(pr_new, u_new, r_new, fluid, solid_j, st.collision_distance, st.restitution, dt)
+            pr_new = ops.pairs(r_new, prs.j, st.re_nd, st.re_nd)
+            u_new, r_new = collide(pr_new, u_new, r_new, fluid, solid_s, st.collision_distance, st.restitution, dt)
         u_new = jnp.where(fluid[:, None], (1.0 - params.damping) * u_new, u_new)
         if st.shifting > 0:
-            r_new = r_new + shift(pr, fvec, surface, fluid, st.shifting, st.shifting_max, st.l0, D, ref.n0_nd)
+            r_new = r_new + shift(prs, fvec, surface, fluid, st.shifting, st.shifting_max, st.l0, D, ref.n0_nd)
 
         # observables and checks
         speed = jnp.where(fluid, ops.norm(u_new, axis=1), 0.0)
@@ -297,8 +316,8 @@ def make_step(st: Static):
         cg_fail = (info.iterations >= st.cg_max_iter) & (info.residual > st.cg_tol)
         wall_force = consts.face_area @ p
         obs = Observables(obs_p, gauges, front, wall_force, max_speed, cfl, info.iterations, info.residual,
-                          jnp.sum(surface & fluid).astype(jnp.int32), nan, escaped, nbr.overflow, cg_fail,
-                          cfl > st.cfl_max, jnp.max(nbr.count), nbr.max_cell, bad_index,
+                          jnp.sum(surface & fluid).astype(jnp.int32), nan, escaped, nbr.overflow | short_over, cg_fail,
+                          cfl > st.cfl_max, jnp.max(nbr.count), nbr.max_cell, short_max, bad_index,
                           r_new[jnp.maximum(bad_index, 0)])
         new = State(r_new, u_new, p, t1, state.step + 1, nbr)
         return new, obs

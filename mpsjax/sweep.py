@@ -232,7 +232,8 @@ def run_members(cfg: Config, params_b, *, tangents=None, devices=None, progress:
             over = np.asarray(obs_h.overflow) & alive[:, None]
             if not over.any():
                 return state, new, obs_h, _get(tans) if tans is not None else None, tans, dt_s
-            spec = neighbors.grow(st.spec, neighbors.NeighborList(None, np.asarray(obs_h.nbr_max), np.asarray(obs_h.cell_max), None))
+            spec = neighbors.grow(st.spec, neighbors.NeighborList(None, np.asarray(obs_h.nbr_max), np.asarray(obs_h.cell_max), None),
+                                  short_max=np.asarray(obs_h.short_max))
             st = st._replace(spec=spec)
             t_c = time.perf_counter()
             v_init, v_chunk, v_rebuild, v_init_tan, _ = _batched_fns(st, length, n_tan)

@@ -1,6 +1,8 @@
 """The benchmark runs on a tiny case and reports every column (it is a script, not a timed test)."""
 import argparse
 
+import pytest
+
 from mpsjax import bench
 from scenes import SMALL_TANK
 
@@ -19,3 +21,61 @@ def test_bench_tiny(tmp_path, capsys):
     row = dict(zip(bench.FIELDS, lines[1].split(",")))
     assert float(row["s_per_step"]) > 0 and float(row["cg_iters_mean"]) >= 1
     assert 0 <= float(row["share_neighbors"]) <= 1.5 and 0 <= float(row["share_solve"]) <= 1.5
+
+
+def test_speed_vs_accuracy_tiny(tmp_path, monkeypatch):
+    """experiments/speed_vs_accuracy.py on a tiny rolled tank with two settings: CSV, table and
+    chart written; the reference against itself has zero error, the other setting a finite one;
+    the Pareto front keeps only undominated points."""
+    import csv
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "experiments"))
+    import speed_vs_accuracy as sva
+
+    assert sva.pareto([(1.0, 1.0), (2.0, 2.0), (0.5, 3.0)]) == [0, 2]
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(SMALL_TANK + '[motion]\nkind = "roll"\nroll_amplitude = 2.0\nfrequency = 4.0\n'
+                   '[[probes]]\nname = "P1"\nposition = [0.0, 0.06]\n[[probes]]\nname = "P2"\nposition = [0.0, 0.14]\n')
+    monkeypatch.setattr(sva, "SETTINGS", {"ref": {"solver.dt": 1e-3}, "coarse tol": {"solver.dt": 1e-3, "solver.cg_tol": 1e-2}})
+    monkeypatch.setattr(sva, "REFERENCE", "ref")
+    monkeypatch.setattr(sva, "BASE", {**sva.BASE, "run.settle_time": 0.02, "run.output_interval": 0.01, "run.peak_after": 0.0})
+    out = tmp_path / "sva.csv"
+    assert sva.main(["--config", str(cfg), "--end-time", "0.06", "--raw", str(tmp_path / "raw"), "--out", str(out)]) == 0
+    rows = list(csv.DictReader(open(out)))
+    assert [r["setting"] for r in rows] == ["ref", "coarse tol"]
+    assert float(rows[0]["P1_err_ref_pct"]) == 0.0 and float(rows[1]["P1_err_ref_pct"]) > 0
+    assert all(float(r["cost_s_per_sim_s"]) > 0 and float(r["P1_err_lin_pct"]) >= 0 for r in rows)
+    assert (tmp_path / "sva.png").stat().st_size > 0 and (tmp_path / "sva.md").exists()
+
+
+def test_bench_scaling_line():
+    """The scaling line reads the cost per particle-step ratio between the smallest and largest scene."""
+    rows = [{"precision": "float32", "particles": 5000, "particle_steps_per_s": 2e5, "cg_iters_mean": 20.0},
+            {"precision": "float32", "particles": 50000, "particle_steps_per_s": 1e5, "cg_iters_mean": 60.0}]
+    (line,) = bench.scaling(rows)
+    assert "grows 2.00 times from 5000 to 50000" in line and "20.0 -> 60.0" in line
+
+
+@pytest.mark.slow
+def test_profile_step_tiny(tmp_path):
+    """experiments/profile_step.py on a tiny rolled tank: every row measured, the solve a part of the
+    step, and the CG alternatives' iteration counts reported."""
+    import csv
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "experiments"))
+    import profile_step
+
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(SMALL_TANK + '[motion]\nkind = "roll"\nroll_amplitude = 2.0\nfrequency = 4.0\n')
+    out = tmp_path / "prof.csv"
+    assert profile_step.main(["--config", str(cfg), "--l0", "0.04", "--steps", "3", "--repeats", "2",
+                              "--warm", "0.003", "--out", str(out)]) == 0
+    rows = {r["item"].split(" (")[0]: r for r in csv.DictReader(open(out))}
+    assert {"step", "step without the short list", "pressure solve", "neighbour build",
+            "pressure matvec, JAX"} <= set(rows)
+    assert all(float(r["ms"]) > 0 for r in rows.values())
+    assert 0 < float(rows["pressure solve"]["share"]) < 1.5

@@ -180,3 +180,27 @@ def test_small_grid_edges_and_clipping(seed, spread):
     nl = build_jit(SMALL_SPEC, jnp.asarray(x), jnp.asarray(active))
     assert not bool(nl.overflow)  # capacities equal N: cannot overflow
     assert rows_as_sets(nl, 64) == brute_force(x, active, SMALL_SPEC.cutoff)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_short_list_matches_brute_force(dim):
+    """shorten() keeps exactly the neighbours closer than short_cutoff (brute force), valid entries
+    first; a short capacity below the true count is reported through the count and grow() sizes it."""
+    from mpsjax.neighbors import shorten
+
+    x, active = make_config(dim, seed=10 + dim)
+    short = 0.55 * CUTOFF[dim]
+    spec = allocate(x, active, CUTOFF[dim], BOX[0][dim], BOX[1][dim], short_cutoff=short)
+    assert 0 < spec.short_capacity <= spec.capacity and spec.short_cutoff == short
+    xj = jnp.asarray(x)
+    nl = build_jit(spec, xj, jnp.asarray(active))
+    r2 = jnp.sum((xj.at[nl.idx].get(mode="fill", fill_value=0) - xj[:, None, :]) ** 2, -1)
+    idx_s, count_s = shorten(spec, nl.idx, r2)
+    ref = brute_force(x, active, short)
+    assert rows_as_sets(NeighborList(idx_s, count_s, None, None), N) == ref
+    assert sum(len(s) for s in ref) > N  # not vacuous
+    small = spec._replace(short_capacity=2)
+    _, count2 = shorten(small, nl.idx, r2)
+    assert int(count2.max()) > 2
+    grown = grow(small, NeighborList(None, nl.count, nl.max_cell, None), short_max=count2)
+    assert grown.short_capacity >= int(count2.max())

@@ -75,10 +75,12 @@ def test_outputs_and_summary_keys(hydrostatic_2d):
     assert header == ["time", "P1", "P2", "front_x", "max_speed", "cg_iters", "n_surface"]
     s = json.load(open(out / "summary.json"))
     for k in ("status", "peaks", "peaks_raw", "escaped_particles", "particles", "steps", "wall_time_s",
-              "compile_time_s", "particle_steps_per_s", "cg_iterations", "worst_cfl", "worst_residual"):
+              "compile_time_s", "particle_steps_per_s", "step_time_s", "cg_iterations", "worst_cfl", "worst_residual"):
         assert k in s, k
     assert set(s["peaks"]) == {"P1", "P2"} and s["particles"]["fluid"] == 92 * 31
     assert s["cg_iterations"]["max"] < 1000 and s["worst_residual"] <= 1e-8
+    tq = s["step_time_s"]
+    assert tq["chunks"] >= 1 and 0 < tq["q25"] <= tq["median"] <= tq["q75"]
     c = config.load(str(out / "config.toml"))
     assert c == config.load(os.path.join(CONFIGS, "hydrostatic.toml"))
 
@@ -190,3 +192,25 @@ def test_neighbor_overflow_reallocates(tmp_path, monkeypatch):
     a, b = read_series(str(tmp_path / "ref" / "series.csv")), read_series(str(tmp_path / "small" / "series.csv"))
     np.testing.assert_allclose(a["P1"], b["P1"], rtol=1e-9)
     np.testing.assert_allclose(a["P2"], b["P2"], rtol=1e-9)
+
+
+def test_short_list_changes_nothing():
+    """The re_nd operators over the short list give the same step as over the full list (float64):
+    the short list is an optimisation, not an approximation."""
+    import jax
+    import jax.numpy as jnp
+    from scenes import SMALL_TANK
+
+    cfg = config.loads(SMALL_TANK, {"solver.precision": "float64", "run.settle_time": 0.0})
+    prep = simulate.prepare(cfg)
+    st, params, consts, state = prep.static, prep.params, prep.consts, prep.state
+    assert st.spec.short_capacity > 0
+    st0 = st._replace(spec=st.spec._replace(short_capacity=0, short_cutoff=0.0))
+    out = []
+    for s in (st, st0):
+        fn, _ = simulate.compiled_chunk(s, 30, state, params, consts)
+        out.append(jax.device_get(fn(state, params, consts, jnp.int32(30))))
+    (a, oa), (b, ob) = out
+    assert float(np.max(oa.max_speed)) > 1e-3  # the water moves (the lattice start relaxes)
+    np.testing.assert_allclose(a.pos, b.pos, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.p, b.p, rtol=1e-9, atol=1e-6)
