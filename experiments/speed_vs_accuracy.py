@@ -10,8 +10,10 @@ start, for ``--end-time`` simulated seconds, one run per setting:
 - at l0 = 0.01: CG tolerance 1e-3, 1e-4, 1e-6; dt 2.5e-4 and 1e-3 s; float64 (tolerance 1e-8);
   a neighbour-list skin of 0.5 l0; 2 solid wall layers instead of the 4 that re_lap = 4 l0 reaches.
 
-Per run: cost = wall seconds per simulated second (median and quartiles over the run's
-100-step chunks: ``summary.json`` ``step_time_s`` / dt), compile time, XLA's memory of the compiled
+Per run: cost = wall seconds per simulated second, from an interleaved timing pass after the runs
+(:func:`cost_pass`: every setting warmed 0.1 s from an impulsive start, then ``--cost-repeats`` rounds
+of one 20-step chunk per setting in turn; median and quartiles), beside the run's own median over its
+100-step chunks (``run_cost_s_per_sim_s``, which a busy machine skews run by run), compile time, XLA's memory of the compiled
 chunk (arguments + outputs + temporaries), CG iterations per step (mean), worst CFL; accuracy =
 the P1 and P2 series (5 ms means) over run.peak_after (0.1 s) <= t <= end against (a) the finest run (l0 = 0.005)
 and (b) linear potential-flow theory for the same roll (:func:`mpsjax.theory.linear_response`,
@@ -31,6 +33,7 @@ import json
 import math
 import os
 import sys
+import time
 
 import numpy as np
 
@@ -60,7 +63,7 @@ SETTINGS = {
 REFERENCE = "l0=0.005"
 PROBES = ("P1", "P2")
 FIELDS = ["setting", "l0", "precision", "dt", "cg_tol", "status", "simulated_s", "particles", "fluid",
-          "compile_s", "memory_mb", "cost_s_per_sim_s", "cost_q25", "cost_q75", "cg_mean", "worst_cfl",
+          "compile_s", "memory_mb", "cost_s_per_sim_s", "cost_q25", "cost_q75", "run_cost_s_per_sim_s", "cg_mean", "worst_cfl",
           "P1_err_ref_pct", "P2_err_ref_pct", "P1_peak_err_ref_pct", "P2_peak_err_ref_pct",
           "P1_err_lin_pct", "P2_err_lin_pct", "P1_peak_err_lin_pct", "P2_peak_err_lin_pct"]
 
@@ -97,6 +100,34 @@ def memory_mb(cfg: config.Config) -> float:
     return (m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes) / 1e6
 
 
+def cost_pass(cfgs: dict, repeats: int, steps: int = 20, warm: float = 0.1) -> dict:
+    """Interleaved timing of every setting: each is compiled and run ``warm`` s from its relaxed-free
+    impulsive start, then ``repeats`` rounds time one ``steps``-step chunk of every setting in turn
+    (from its warm state), so a busy machine slows all settings alike.  Returns name -> (median,
+    q25, q75) wall seconds per simulated second."""
+    import jax
+    import jax.numpy as jnp
+
+    big = jnp.int32(2**30)
+    live = {}
+    for n, cfg in cfgs.items():
+        c = cfg.with_overrides({"run.settle_time": 0.0})
+        prep = simulate.prepare(c)
+        fn, _ = simulate.compiled_chunk(prep.static, steps, prep.state, prep.params, prep.consts)
+        state = prep.state
+        for _ in range(max(1, int(round(warm / c.solver.dt / steps)))):
+            state, _ = fn(state, prep.params, prep.consts, big)
+        jax.block_until_ready(state)
+        live[n] = (fn, state, prep.params, prep.consts, c.solver.dt)
+    times = {n: [] for n in live}
+    for _ in range(repeats):
+        for n, (fn, state, params, consts, dt) in live.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(state, params, consts, big))
+            times[n].append((time.perf_counter() - t0) / steps / dt)
+    return {n: (float(np.median(v)), float(np.percentile(v, 25)), float(np.percentile(v, 75))) for n, v in times.items()}
+
+
 def linear_theory(cfg: config.Config, t: np.ndarray) -> dict:
     """Linear potential-flow pressure at the probes for the config's roll (impulsive start), Pa."""
     m = cfg.motion
@@ -127,18 +158,17 @@ def errors(t, series: dict, ref_t, ref: dict, scale: float, lo: float, hi: float
 
 
 def peer_cost(path: str):
-    """(label, wall s per simulated s) rows of a peer's CSV, or []."""
+    """(label, wall s per simulated s) of the peer's still-tank rows (it cannot run the rolled tank:
+    experiments/peers/README.md), or []."""
     if not os.path.exists(path):
         return []
-    rows = list(csv.DictReader(open(path)))
     out = []
-    for r in rows:
-        try:
-            c = float(r.get("wall_s_per_sim_s", "nan"))
-        except ValueError:
+    for r in csv.DictReader(open(path)):
+        if r.get("case") != "still_tank":
             continue
+        c = float(r["wall_s_per_sim_s"])
         if np.isfinite(c):
-            out.append((f"jax-sph {r.get('case', '')} ({r.get('particles_total', '?')} particles)", c))
+            out.append((f"jax-sph WCSPH, still tank, {r['particles_total']} particles (dt {float(r['dt']):.2g} s)", c))
     return out
 
 
@@ -175,8 +205,9 @@ def chart(rows: list[dict], path: str, peers) -> None:
             ax.step([pts[i][0] for i in front], [pts[i][1] for i in front], where="post", color="C3", lw=1,
                     label="Pareto front")
         for k, (lab, c) in enumerate(peers):
-            ax.axhline(c, color="C2", ls="--", lw=1, label=lab if k == 0 else None)
-            ax.annotate(lab, (ax.get_xlim()[0], c), fontsize=7, color="C2", xytext=(2, 3), textcoords="offset points")
+            ax.axhline(c, color="C2", ls="--", lw=1)
+            ax.annotate(lab, (0.02, c), xycoords=("axes fraction", "data"), fontsize=7, color="C2",
+                        xytext=(0, 3), textcoords="offset points")
         ax.set_yscale("log")
         ax.set_xlabel("rms error of the P1 series, % of rho g h")
         ax.set_title(title, fontsize=10)
@@ -210,6 +241,8 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default=CASE1, help="scene (default configs/study_case1.toml)")
     ap.add_argument("--only", nargs="*", default=None, help="setting names (default all; the reference always runs)")
     ap.add_argument("--force", action="store_true", help="rerun settings that have a finished run")
+    ap.add_argument("--cost-repeats", type=int, default=7,
+                    help="rounds of the interleaved timing pass (0: take the cost from each run's own chunks)")
     ap.add_argument("--raw", default=os.path.join(HERE, "results", "raw", "speed_vs_accuracy"))
     ap.add_argument("--out", default=os.path.join(HERE, "results", "speed_vs_accuracy.csv"))
     a = ap.parse_args(argv)
@@ -223,6 +256,7 @@ def main(argv=None) -> int:
     for n in names:
         cfg = setting_config(n, a.end_time, a.config)
         results[n] = (cfg, *run_setting(n, cfg, a.raw, a.force))
+    costs = cost_pass({n: results[n][0] for n in names}, a.cost_repeats) if a.cost_repeats > 0 else {}
     rcfg, _, rser = results[REFERENCE]
     ref_t = np.asarray(rser["time"])
     ref = {p: np.asarray(rser[p]) for p in PROBES}
@@ -244,8 +278,10 @@ def main(argv=None) -> int:
             "status": s["status"], "simulated_s": s["simulated_time"],
             "particles": s["particles"]["fluid"] + s["particles"]["wall"] + s["particles"]["dummy"],
             "fluid": s["particles"]["fluid"], "compile_s": s["compile_time_s"], "memory_mb": memory_mb(cfg),
-            "cost_s_per_sim_s": med / dt if med else s["run_time_s"] / max(s["simulated_time"], 1e-12),
-            "cost_q25": st["q25"] / dt if med else float("nan"), "cost_q75": st["q75"] / dt if med else float("nan"),
+            "cost_s_per_sim_s": costs[n][0] if n in costs else (med / dt if med else s["run_time_s"] / max(s["simulated_time"], 1e-12)),
+            "cost_q25": costs[n][1] if n in costs else (st["q25"] / dt if med else float("nan")),
+            "cost_q75": costs[n][2] if n in costs else (st["q75"] / dt if med else float("nan")),
+            "run_cost_s_per_sim_s": med / dt if med else float("nan"),
             "cg_mean": s["cg_iterations"]["mean"], "worst_cfl": s["worst_cfl"],
             **{f"{k.replace('_err', '_err_ref')}_pct": v for k, v in e_ref.items()},
             **{f"{k.replace('_err', '_err_lin')}_pct": v for k, v in e_lin.items()},

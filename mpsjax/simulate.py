@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import itertools
 import math
 import os
 import sys
@@ -59,7 +60,7 @@ def _static(cfg: Config, sc: scene_mod.Scene, spec: neighbors.NeighborSpec) -> S
         density_source=s.density_source, surface_fluid=s.surface_fluid, surface_wall=s.surface_wall, cg_tol=s.cg_tol, cg_max_iter=s.cg_max_iter,
         extent=tuple(float(e) for e in sc.extent), closed=cfg.tank.closed,
         shifting=s.shifting, shifting_max=s.shifting_max * l0,
-        probe_radius=cfg.probe.radius * l0, probe_particles=cfg.probe.particles, cfl_max=s.cfl_max,
+        probe_radius=cfg.probe.radius * l0, probe_particles=cfg.probe.particles, cfl_max=s.cfl_max, speed_max=speed_bound(cfg, sc),
         moving=cfg.motion.kind != "none", laplacian_empty=s.laplacian_empty,
         cg_warm_start=s.cg_warm_start, cg_preconditioner=s.cg_preconditioner,
         baffle_windows=tuple(scene_mod.hidden_window(b.length, b.thickness, l0) for b in cfg.baffles))
@@ -144,6 +145,29 @@ def get_param(params: Params, cfg: Config, key: str):
     for p_ in path:
         leaf = getattr(leaf, p_)
     return (leaf[index] if index is not None else leaf) / factor
+
+
+def speed_bound(cfg: Config, sc: scene_mod.Scene) -> float:
+    """The largest fluid speed a step may reach, m/s: solver.speed_max, or (0, the default) three
+    times the free-fall speed over the tank height, 3 sqrt(2 g H), plus the walls' largest speed (roll
+    amplitude x frequency x the farthest tank corner's distance from the roll centre, plus sway
+    amplitude x frequency).  Water in a tank gets its speed from falling and from the walls; a
+    run-away of the pressure solution passes this bound while CFL, containment and CG look fine
+    (the factor 3 leaves room for jets: the dam break's fastest particle reaches 4.1 m/s, 1.4 times
+    sqrt(2 g H) of its 0.438 m tank)."""
+    if cfg.solver.speed_max > 0:
+        return float(cfg.solver.speed_max)
+    height = float(sc.extent[-1])
+    v = 3.0 * math.sqrt(2.0 * cfg.fluid.gravity * height)
+    m = cfg.motion
+    if m.kind != "none":
+        c = np.asarray(motion_center(cfg), float)
+        corners = np.array(list(itertools.product(*[(0.0, float(e)) for e in sc.extent])))
+        r = float(np.max(np.linalg.norm(corners - c, axis=1)))
+        roll = math.radians(m.roll_amplitude) if m.kind in ("roll", "roll_sway") else 0.0
+        sway = m.sway_amplitude if m.kind in ("sway", "roll_sway") else 0.0
+        v += (roll * r + sway) * m.frequency
+    return v
 
 
 def grid_bounds(cfg: Config, sc: scene_mod.Scene):
@@ -294,7 +318,7 @@ def _step_obs(obs: Observables, i: int) -> dict:
 
 def _failure_kind(obs_i: dict) -> str:
     """The first failure flag set in one step's observables (as host values)."""
-    return next(k for k in ("nan", "escaped", "cg_fail", "cfl_fail") if (obs_i[k] > 0 if k == "escaped" else obs_i[k]))
+    return next(k for k in ("nan", "escaped", "cg_fail", "cfl_fail", "speed_fail") if (obs_i[k] > 0 if k == "escaped" else obs_i[k]))
 
 
 def _failure_message(kind: str, step: int, t: float, obs_i: dict, st: Static) -> str:
@@ -304,10 +328,13 @@ def _failure_message(kind: str, step: int, t: float, obs_i: dict, st: Static) ->
                    f"at {np.round(obs_i['bad_pos'], 4).tolist()} m)",
         "cg_fail": f"CG did not converge in {st.cg_max_iter} iterations (residual {obs_i['cg_residual']:.2e})",
         "cfl_fail": f"CFL {obs_i['cfl']:.3f} above solver.cfl_max = {st.cfl_max:g}",
+        "speed_fail": f"largest fluid speed {obs_i['max_speed']:.3g} m/s above the bound {st.speed_max:.3g} m/s "
+                      "(solver.speed_max; 0 = 3 sqrt(2 g H) + the walls' speed): the pressure solution ran away",
     }[kind]
     hint = {"nan": "a smaller solver.dt or a finer l0", "escaped": "a smaller solver.dt or the collision model",
             "cg_fail": "a larger solver.cg_max_iter, solver.compressibility > 0 (closed pockets) or a smaller dt",
-            "cfl_fail": "a smaller solver.dt"}[kind]
+            "cfl_fail": "a smaller solver.dt",
+            "speed_fail": "another solver.gradient form (experiments/README.md, stability map), a smaller dt or a finer l0"}[kind]
     return f"unstable at step {step} (t = {t:.4f} s): {what}; try {hint}"
 
 

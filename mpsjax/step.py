@@ -57,6 +57,7 @@ class Static(NamedTuple):
     probe_radius: float
     probe_particles: str
     cfl_max: float
+    speed_max: float
     moving: bool
     laplacian_empty: str
     cg_warm_start: bool = True
@@ -116,7 +117,7 @@ class State(NamedTuple):
 class Observables(NamedTuple):
     """Per-step records: probes (P,) Pa; gauges (G,) m; front_x m; wall_force (2,) pressure force
     on the faces x = 0 and x = L (outward positive; N per m of width in 2-D, N in 3-D); max_speed m/s; cfl; cg_iters;
-    cg_residual; n_surface; failure flags nan, escaped (count), overflow, cg_fail, cfl_fail; and
+    cg_residual; n_surface; failure flags nan, escaped (count), overflow, cg_fail, cfl_fail, speed_fail; and
     nbr_max, cell_max, short_max: the largest neighbour count, cell occupancy and short-list count
     (to re-size on overflow);
     bad_index, bad_pos: the first particle beyond a wall or with a non-finite position, else -1."""
@@ -135,6 +136,7 @@ class Observables(NamedTuple):
     overflow: jnp.ndarray
     cg_fail: jnp.ndarray
     cfl_fail: jnp.ndarray
+    speed_fail: jnp.ndarray
     nbr_max: jnp.ndarray
     cell_max: jnp.ndarray
     short_max: jnp.ndarray
@@ -317,7 +319,7 @@ def make_step(st: Static):
         wall_force = consts.face_area @ p
         obs = Observables(obs_p, gauges, front, wall_force, max_speed, cfl, info.iterations, info.residual,
                           jnp.sum(surface & fluid).astype(jnp.int32), nan, escaped, nbr.overflow | short_over, cg_fail,
-                          cfl > st.cfl_max, jnp.max(nbr.count), nbr.max_cell, short_max, bad_index,
+                          cfl > st.cfl_max, max_speed > st.speed_max, jnp.max(nbr.count), nbr.max_cell, short_max, bad_index,
                           r_new[jnp.maximum(bad_index, 0)])
         new = State(r_new, u_new, p, t1, state.step + 1, nbr)
         return new, obs
@@ -327,4 +329,4 @@ def make_step(st: Static):
 
 def failed(obs: Observables):
     """() bool: any failure flag in one step's observables."""
-    return obs.nan | (obs.escaped > 0) | obs.overflow | obs.cg_fail | obs.cfl_fail
+    return obs.nan | (obs.escaped > 0) | obs.overflow | obs.cg_fail | obs.cfl_fail | obs.speed_fail

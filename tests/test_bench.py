@@ -42,7 +42,8 @@ def test_speed_vs_accuracy_tiny(tmp_path, monkeypatch):
     monkeypatch.setattr(sva, "REFERENCE", "ref")
     monkeypatch.setattr(sva, "BASE", {**sva.BASE, "run.settle_time": 0.02, "run.output_interval": 0.01, "run.peak_after": 0.0})
     out = tmp_path / "sva.csv"
-    assert sva.main(["--config", str(cfg), "--end-time", "0.06", "--raw", str(tmp_path / "raw"), "--out", str(out)]) == 0
+    assert sva.main(["--config", str(cfg), "--end-time", "0.06", "--raw", str(tmp_path / "raw"), "--out", str(out),
+                     "--cost-repeats", "2"]) == 0
     rows = list(csv.DictReader(open(out)))
     assert [r["setting"] for r in rows] == ["ref", "coarse tol"]
     assert float(rows[0]["P1_err_ref_pct"]) == 0.0 and float(rows[1]["P1_err_ref_pct"]) > 0

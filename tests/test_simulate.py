@@ -214,3 +214,29 @@ def test_short_list_changes_nothing():
     assert float(np.max(oa.max_speed)) > 1e-3  # the water moves (the lattice start relaxes)
     np.testing.assert_allclose(a.pos, b.pos, rtol=0, atol=1e-12)
     np.testing.assert_allclose(a.p, b.p, rtol=1e-9, atol=1e-6)
+
+
+def test_speed_bound_default_and_runaway_stops(tmp_path, capsys):
+    """The default speed bound is 3 sqrt(2 g H) plus the walls' largest speed (roll amplitude x
+    frequency x farthest corner from the centre); a run whose fluid passes solver.speed_max stops
+    with exit code 3 and a message naming the key (here a bound of 1 mm/s, which the first steps
+    off the lattice pass)."""
+    import math
+
+    from mpsjax import scene
+    from scenes import SMALL_TANK
+
+    still = config.loads(SMALL_TANK)
+    assert math.isclose(simulate.speed_bound(still, scene.build(still)), 3 * math.sqrt(2 * 9.81 * 0.4), rel_tol=1e-9)
+    rolled = config.load(os.path.join(CONFIGS, "study_case1.toml"))
+    r = math.hypot(0.46, 0.31)  # the tank centre to a corner (the extent is rounded to l0 = 0.007: 0.917 x 0.623)
+    expect = 3 * math.sqrt(2 * 9.81 * 0.623) + math.radians(8.0) * 4.0 * r
+    assert math.isclose(simulate.speed_bound(rolled, scene.build(rolled)), expect, rel_tol=5e-3)
+    cfgf = tmp_path / "tiny.toml"
+    cfgf.write_text(SMALL_TANK)
+    code = cli.main(["run", str(cfgf), "--out", str(tmp_path / "out"), "--no-progress", "--set", "solver.speed_max=0.001",
+                     "--set", "run.end_time=0.05", "--set", "run.settle_time=0.0"])
+    err = capsys.readouterr().err
+    assert code == 3, err
+    assert "solver.speed_max" in err and "largest fluid speed" in err
+    assert json.load(open(tmp_path / "out" / "summary.json"))["status"] == "unstable"
