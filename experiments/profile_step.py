@@ -78,24 +78,34 @@ def profile(cfg: config.Config, steps: int, repeats: int, warm: float) -> tuple[
     def add(item, t):
         rows.append({"item": item, "ms": t[0], "q25": t[1], "q75": t[2]})
 
-    t_step = _times(lambda: fn(state, params, consts, big), repeats, steps)
-    add("step (warm-started Jacobi CG, the default)", t_step)
-    cg = float(np.mean(np.asarray(fn(state, params, consts, big)[1].cg_iters)))
-    st0 = st._replace(spec=st.spec._replace(short_capacity=0, short_cutoff=0.0))
-    fn0, _ = simulate.compiled_chunk(st0, steps, state, params, consts)
-    add("step without the short list", _times(lambda: fn0(state, params, consts, big), repeats, steps))
-    st1 = st._replace(cg_max_iter=1)
-    fn1, _ = simulate.compiled_chunk(st1, steps, state, params, consts)
-    t1 = _times(lambda: fn1(state, params, consts, big), repeats, steps)
-    solve = (t_step[0] - t1[0]) * cg / max(cg - 1.0, 1.0)
-    rows.append({"item": f"pressure solve ({cg:.1f} CG iterations)", "ms": solve, "q25": float("nan"), "q75": float("nan")})
-
-    for warm, pc, label in ((False, "jacobi", "CG from zero, Jacobi"), (True, "none", "CG warm-started, no preconditioner"),
-                            (False, "none", "CG from zero, no preconditioner")):
-        stv = st._replace(cg_warm_start=warm, cg_preconditioner=pc)
+    # the step variants, compiled first and then timed in interleaved rounds (one chunk of each per
+    # round), so that a machine whose load changes during the profile slows them all alike
+    variants = [("step (warm-started Jacobi CG, the default)", st),
+                ("step without the short list", st._replace(spec=st.spec._replace(short_capacity=0, short_cutoff=0.0))),
+                ("step with CG capped at 1 iteration", st._replace(cg_max_iter=1)),
+                ("step, CG from zero, Jacobi", st._replace(cg_warm_start=False)),
+                ("step, CG warm-started, no preconditioner", st._replace(cg_preconditioner="none")),
+                ("step, CG from zero, no preconditioner", st._replace(cg_warm_start=False, cg_preconditioner="none"))]
+    fns, iters = [], []
+    for _, stv in variants:
         fnv, _ = simulate.compiled_chunk(stv, steps, state, params, consts)
-        it = float(np.mean(np.asarray(fnv(state, params, consts, big)[1].cg_iters)))
-        add(f"step, {label} ({it:.1f} CG iterations)", _times(lambda: fnv(state, params, consts, big), max(2, repeats // 2), steps))
+        iters.append(float(np.mean(np.asarray(jax.block_until_ready(fnv(state, params, consts, big))[1].cg_iters))))
+        fns.append(fnv)
+    ts = [[] for _ in variants]
+    for _ in range(repeats):
+        for k, fnv in enumerate(fns):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fnv(state, params, consts, big))
+            ts[k].append((time.perf_counter() - t0) / steps * 1e3)
+    stats = [(float(np.median(v)), float(np.percentile(v, 25)), float(np.percentile(v, 75))) for v in ts]
+    t_step, cg = stats[0], iters[0]
+    for k, (label, _) in enumerate(variants):
+        if k == 2:  # the capped step only serves the solve's share
+            continue
+        add(label if k in (0, 1) else f"{label} ({iters[k]:.1f} CG iterations)", stats[k])
+        if k == 1:
+            solve = (t_step[0] - stats[2][0]) * cg / max(cg - 1.0, 1.0)
+            rows.append({"item": f"pressure solve ({cg:.1f} CG iterations)", "ms": solve, "q25": float("nan"), "q75": float("nan")})
 
     active = consts.kind != scene.INACTIVE
     build = jax.jit(neighbors.build, static_argnums=0)
