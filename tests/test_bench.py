@@ -1,6 +1,7 @@
 """The benchmark runs on a tiny case and reports every column (it is a script, not a timed test)."""
 import argparse
 
+import numpy as np
 import pytest
 
 from mpsjax import bench
@@ -78,5 +79,8 @@ def test_profile_step_tiny(tmp_path):
     rows = {r["item"].split(" (")[0]: r for r in csv.DictReader(open(out))}
     assert {"step", "step without the short list", "pressure solve", "neighbour build",
             "pressure matvec, JAX"} <= set(rows)
-    assert all(float(r["ms"]) > 0 for r in rows.values())
-    assert 0 < float(rows["pressure solve"]["share"]) < 1.5
+    timed = {k: r for k, r in rows.items() if k != "pressure solve"}  # the solve is a difference of two timings
+    assert all(float(r["ms"]) > 0 for r in timed.values())
+    assert np.isfinite(float(rows["pressure solve"]["ms"]))  # its sign is noise on a tiny scene: no timing is asserted
+    its = [float(k.split("(")[1].split()[0]) for k in (r["item"] for r in timed.values()) if "CG iterations" in k]
+    assert len(its) == 3 and all(i >= 1 for i in its)
