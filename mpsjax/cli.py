@@ -32,7 +32,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     r.add_argument("--resume", action="store_true",
                    help="continue DIR's run from its latest checkpoint (DIR/config.toml must equal the resolved "
-                        "config); with no checkpoint, start from scratch")
+                        "config but for the failure thresholds solver.speed_max and solver.cfl_max); with no "
+                        "checkpoint, start from scratch")
     def common(q, out_required):
         q.add_argument("config", help="TOML config file")
         q.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a dotted key (as for run)")
@@ -73,6 +74,7 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--precision", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
     b.add_argument("--steps", type=int, default=50, help="timed steps per repeat")
     b.add_argument("--repeats", type=int, default=5)
+    b.add_argument("--dt", type=float, default=5e-4, help="time step, s (default 5e-4, the study's; 0: the config's)")
     return p
 
 

@@ -22,9 +22,11 @@ RHO_G = 1000.0 * 9.81
 
 @pytest.fixture(scope="module")
 def hydrostatic_2d(tmp_path_factory):
-    """configs/hydrostatic.toml as bundled (l0 = 0.01, 0.2 s relaxed start, then 1 s), through the CLI."""
+    """configs/hydrostatic.toml as bundled (l0 = 0.01, 0.2 s relaxed start, then 1 s), through the CLI,
+    with a water-level gauge at mid-tank added on the command line."""
     out = tmp_path_factory.mktemp("hydro")
-    code = cli.main(["run", os.path.join(CONFIGS, "hydrostatic.toml"), "--out", str(out), "--no-progress"])
+    code = cli.main(["run", os.path.join(CONFIGS, "hydrostatic.toml"), "--out", str(out), "--no-progress",
+                     "--set", 'gauges.0.name="G_mid"', "--set", "gauges.0.x=0.46"])
     return code, out
 
 
@@ -32,7 +34,7 @@ def test_hydrostatic_2d_pressure_and_rest(hydrostatic_2d):
     """Still water for 1 s at l0 = 0.01: P1 within 3 % of rho g d (d = 0.25 m); P2 within 10 %
     (d = 0.06 m: the P = 0 surface row sits l0/2 below the true surface, 0.5 l0 rho g = 49 Pa);
     no particle beyond a wall, no NaN, and the largest fluid speed at the end below 1 cm/s (measured
-    9.3 mm/s; the bare formulation blows up within 0.7 s, with collision it keeps 0.17 m/s)."""
+    4.9 mm/s at the bundled dt = 1e-3; the bare formulation blows up within 0.7 s, with collision it keeps 0.17 m/s)."""
     code, out = hydrostatic_2d
     assert code == 0
     s = json.load(open(out / "summary.json"))
@@ -46,10 +48,14 @@ def test_hydrostatic_2d_pressure_and_rest(hydrostatic_2d):
     assert s["final_max_speed"] < 0.01, s["final_max_speed"]
     assert s["escaped_particles"] == 0
     assert all(np.isfinite(v).all() for v in map(np.array, d.values()))
+    # the water-level gauge reads the still-water depth (top of the highest particle) within l0/2
+    assert np.abs(np.array(d["G_mid"]) - 0.31).max() < 0.005
 
 
+@pytest.mark.slow
 def test_hydrostatic_2d_at_rest_coarse(tmp_path):
-    """Still water at l0 = 0.02 (15 rows, 0.30 m deep), 0.2 s relaxed start then 1 s: largest fluid
+    """(Slow: the default suite's 2-D hydrostatic test is the bundled config at l0 = 0.01, above.)
+    Still water at l0 = 0.02 (15 rows, 0.30 m deep), 0.2 s relaxed start then 1 s: largest fluid
     speed below 1 cm/s at the end, P1 within 3 % of rho g (0.30 - l0/2 - 0.06), nothing beyond a
     wall.  (P = 0 sits on the top row's centres, l0/2 below the lattice surface: at this resolution
     that offset alone is 4 % of rho g d; measured -3.3 % of rho g d, +0.9 % of the offset value.)"""
@@ -72,7 +78,7 @@ def test_outputs_and_summary_keys(hydrostatic_2d):
     code, out = hydrostatic_2d
     with open(out / "series.csv") as fh:
         header = next(csv.reader(fh))
-    assert header == ["time", "P1", "P2", "front_x", "max_speed", "cg_iters", "n_surface"]
+    assert header == ["time", "P1", "P2", "front_x", "G_mid", "max_speed", "cg_iters", "n_surface"]
     s = json.load(open(out / "summary.json"))
     for k in ("status", "peaks", "peaks_raw", "escaped_particles", "particles", "steps", "wall_time_s",
               "compile_time_s", "particle_steps_per_s", "step_time_s", "cg_iterations", "worst_cfl", "worst_residual"):
@@ -82,7 +88,7 @@ def test_outputs_and_summary_keys(hydrostatic_2d):
     tq = s["step_time_s"]
     assert tq["chunks"] >= 1 and 0 < tq["q25"] <= tq["median"] <= tq["q75"]
     c = config.load(str(out / "config.toml"))
-    assert c == config.load(os.path.join(CONFIGS, "hydrostatic.toml"))
+    assert c == config.load(os.path.join(CONFIGS, "hydrostatic.toml"), {"gauges.0.name": "G_mid", "gauges.0.x": 0.46})
 
 
 def test_dambreak_front_koshizuka_oka(tmp_path, shared_data):
@@ -229,7 +235,7 @@ def test_speed_bound_default_and_runaway_stops(tmp_path, capsys):
     still = config.loads(SMALL_TANK)
     assert math.isclose(simulate.speed_bound(still, scene.build(still)), 3 * math.sqrt(2 * 9.81 * 0.4), rel_tol=1e-9)
     rolled = config.load(os.path.join(CONFIGS, "study_case1.toml"), {"solver.speed_max": 0.0})
-    assert config.load(os.path.join(CONFIGS, "study_case1.toml")).solver.speed_max == 2.5  # the study configs' own
+    assert config.load(os.path.join(CONFIGS, "study_case1.toml")).solver.speed_max == 4.0  # the study configs' own
     r = math.hypot(0.46, 0.31)  # the tank centre to a corner (the extent is rounded to l0 = 0.007: 0.917 x 0.623)
     expect = 3 * math.sqrt(2 * 9.81 * 0.623) + math.radians(8.0) * 4.0 * r
     assert math.isclose(simulate.speed_bound(rolled, scene.build(rolled)), expect, rel_tol=5e-3)
