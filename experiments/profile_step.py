@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mpsjax import config, neighbors, operators as ops, scene, simulate
+from mpsjax import bench, config, neighbors, operators as ops, scene, simulate
 
 
 def _times(fn, repeats: int, per: int = 1):
@@ -66,13 +66,10 @@ def _numba_matvec():
 
 def profile(cfg: config.Config, steps: int, repeats: int, warm: float) -> tuple[list[dict], dict]:
     """Rows (item, ms, q25, q75, share) and facts (particles, K, Ks, CG iterations)."""
-    prep = simulate.prepare(cfg)
-    st, params, consts, state = prep.static, prep.params, prep.consts, prep.state
+    wm = bench.warmed(cfg, warm, steps)  # the state a real run reaches: relaxed start, then warm s
+    st, params, consts, state = wm.static, wm.params, wm.consts, wm.state
     big = jnp.int32(2**30)
-    fn, _ = simulate.compiled_chunk(st, steps, state, params, consts)
-    for _ in range(max(1, int(round(warm / cfg.solver.dt / steps)))):
-        state, obs = fn(state, params, consts, big)
-    jax.block_until_ready(state)
+    bench.timed_chunk(wm)  # refuses a failing chunk
     rows = []
 
     def add(item, t):
@@ -161,8 +158,10 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     simulate.enable_compilation_cache()
     cfg = config.load(a.config).with_overrides({
-        "l0": a.l0, "solver.precision": a.precision, "run.settle_time": 0.0,
-        "solver.cg_tol": 1e-5 if a.precision == "float32" else 1e-8})
+        "l0": a.l0, "solver.precision": a.precision,
+        "solver.cg_tol": 1e-5 if a.precision == "float32" else 1e-8,
+        # the package's default numerics (the study configs carry the (P_j + P_i) gradient form)
+        "solver.gradient": "diff", "solver.gradient_correction": True, "solver.wall_pressure_in_gradient": "excluded"})
     rows, facts = profile(cfg, a.steps, a.repeats, a.warm)
     print(table(rows, facts))
     os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)

@@ -33,18 +33,21 @@ import json
 import math
 import os
 import sys
-import time
 
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-from mpsjax import config, simulate, theory  # noqa: E402
+from mpsjax import bench, config, simulate, theory  # noqa: E402
 from mpsjax.io import read_series  # noqa: E402
 
 BASE = {"solver.precision": "float32", "solver.cg_tol": 1e-5, "solver.dt": 5e-4, "run.settle_time": 0.2,
-        "run.progress": False, "run.checkpoint_keep": 0}
+        "run.progress": False, "run.checkpoint_keep": 0,
+        # the package's default numerics, which this chart measures (the study configs now carry the
+        # (P_j + P_i) gradient that holds the 8-degree roll for longer runs; see experiments/README.md)
+        "solver.gradient": "diff", "solver.gradient_correction": True, "solver.wall_pressure_in_gradient": "excluded",
+        "solver.speed_max": 0.0}
 SETTINGS = {
     "l0=0.02": {"l0": 0.02},
     "l0=0.014": {"l0": 0.014},
@@ -101,30 +104,16 @@ def memory_mb(cfg: config.Config) -> float:
 
 
 def cost_pass(cfgs: dict, repeats: int, steps: int = 20, warm: float = 0.1) -> dict:
-    """Interleaved timing of every setting: each is compiled and run ``warm`` s from its relaxed-free
-    impulsive start, then ``repeats`` rounds time one ``steps``-step chunk of every setting in turn
-    (from its warm state), so a busy machine slows all settings alike.  Returns name -> (median,
-    q25, q75) wall seconds per simulated second."""
-    import jax
-    import jax.numpy as jnp
-
-    big = jnp.int32(2**30)
-    live = {}
-    for n, cfg in cfgs.items():
-        c = cfg.with_overrides({"run.settle_time": 0.0})
-        prep = simulate.prepare(c)
-        fn, _ = simulate.compiled_chunk(prep.static, steps, prep.state, prep.params, prep.consts)
-        state = prep.state
-        for _ in range(max(1, int(round(warm / c.solver.dt / steps)))):
-            state, _ = fn(state, prep.params, prep.consts, big)
-        jax.block_until_ready(state)
-        live[n] = (fn, state, prep.params, prep.consts, c.solver.dt)
+    """Interleaved timing of every setting: each is brought to the state a real run reaches after
+    its relaxed start and ``warm`` s of the roll (mpsjax.bench.warmed) and compiled, then
+    ``repeats`` rounds time one ``steps``-step chunk of every setting in turn (from that state), so
+    a busy machine slows all settings alike; a chunk that fails is refused (bench.timed_chunk).
+    Returns name -> (median, q25, q75) wall seconds per simulated second."""
+    live = {n: bench.warmed(cfg, warm, steps) for n, cfg in cfgs.items()}
     times = {n: [] for n in live}
     for _ in range(repeats):
-        for n, (fn, state, params, consts, dt) in live.items():
-            t0 = time.perf_counter()
-            jax.block_until_ready(fn(state, params, consts, big))
-            times[n].append((time.perf_counter() - t0) / steps / dt)
+        for n, w in live.items():
+            times[n].append(bench.timed_chunk(w)[0] / cfgs[n].solver.dt)
     return {n: (float(np.median(v)), float(np.percentile(v, 25)), float(np.percentile(v, 75))) for n, v in times.items()}
 
 

@@ -14,33 +14,83 @@ import csv
 import os
 import platform
 import sys
+import tempfile
 import time
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import config, neighbors, scene, simulate
+from . import checkpoint, config, neighbors, scene, simulate
+
+class Warm(NamedTuple):
+    """A config's compiled chunk and a state a real run reaches (see :func:`warmed`)."""
+
+    fn: Any
+    state: Any
+    params: Any
+    consts: Any
+    static: Any
+    steps: int
+    compile_s: float
+
+
+def warmed(cfg: config.Config, warm: float, steps: int) -> Warm:
+    """The state of ``cfg`` after its relaxed start (run.settle_time) and ``warm`` s of the run, as
+    ``simulate.run`` reaches it (neighbour capacities regrown where they overflowed), with its
+    compiled ``steps``-step chunk.  Timing from the initial lattice instead measures a state no
+    run has: an impulsive start without the relaxed start can blow up in its first steps (the
+    8-degree roll at l0 = 0.007, dt = 1e-3 does: 15 km/s after 40 steps, CG exiting after 11
+    iterations) and overflowed neighbour lists are truncated.  Raises RuntimeError when that run
+    does not finish."""
+    c = cfg.with_overrides({"run.end_time": warm, "run.progress": False, "run.snapshot_times": [],
+                            "run.checkpoint_keep": 1, "run.peak_after": 0.0,
+                            "run.output_interval": min(cfg.run.output_interval, warm)})
+    with tempfile.TemporaryDirectory() as d:
+        s = simulate.run(c, d, progress=False)
+        if s["status"] != "ok":
+            raise RuntimeError(f"the warm-up run (l0 = {cfg.l0}, dt = {cfg.solver.dt}) did not finish: {s['message']}")
+        k = checkpoint.latest(d)
+        meta = checkpoint.read_meta(d, k)
+        st, params, consts, _ = simulate.split(c, spec=checkpoint.spec_from_json(meta["spec"]))
+        like = jax.eval_shape(lambda cc, p: simulate.init_state(st, cc, p), consts, params)
+        state = checkpoint.restore(d, k, like)
+    fn, compile_s = simulate.compiled_chunk(st, steps, state, params, consts)
+    return Warm(fn, state, params, consts, st, steps, compile_s)
+
+
+def timed_chunk(w: Warm) -> tuple[float, dict]:
+    """One chunk of ``w`` from its state: (wall seconds per step, observables as numpy).  Raises
+    RuntimeError when the chunk failed (NaN, escape, neighbour overflow, CG, CFL or speed): a
+    timing of a broken state is not a timing of the solver."""
+    big = jnp.int32(2**30)
+    t0 = time.perf_counter()
+    _, obs = jax.block_until_ready(w.fn(w.state, w.params, w.consts, big))
+    dt = (time.perf_counter() - t0) / w.steps
+    o = {k: np.asarray(v) for k, v in obs._asdict().items()}
+    bad = [k for k in ("nan", "escaped", "overflow", "cg_fail", "cfl_fail", "speed_fail") if k in o and np.any(o[k])]
+    if bad:
+        raise RuntimeError(f"the timed chunk failed ({', '.join(bad)}): not timing a broken state")
+    return dt, o
+
 
 FIELDS = ["l0", "precision", "particles", "fluid", "compile_s", "s_per_step", "s_per_step_std",
           "particle_steps_per_s", "particle_steps_per_s_std", "cg_iters_mean", "share_neighbors", "share_solve"]
 
 
 def bench_case(cfg: config.Config, steps: int, repeats: int) -> dict:
-    """Time one config: returns a row of FIELDS."""
-    prep = simulate.prepare(cfg)
-    st, params, consts, state = prep.static, prep.params, prep.consts, prep.state
-    fn, compile_s = simulate.compiled_chunk(st, steps, state, params, consts)
+    """Time one config from the state after its relaxed start and 0.05 s (:func:`warmed`): returns
+    a row of FIELDS."""
+    w = warmed(cfg, 0.05, steps)
+    st, params, consts, state, compile_s = w.static, w.params, w.consts, w.state, w.compile_s
     big = jnp.int32(2**30)
-    state, obs = fn(state, params, consts, big)  # warm-up (and move off the initial lattice)
-    jax.block_until_ready(state)
+    timed_chunk(w)  # first call after compiling
     times, iters = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        state, obs = fn(state, params, consts, big)
-        jax.block_until_ready(state)
-        times.append((time.perf_counter() - t0) / steps)
-        iters.append(float(np.mean(obs.cg_iters)))
+        t, obs = timed_chunk(w)
+        times.append(t)
+        iters.append(float(np.mean(obs["cg_iters"])))
     t_step = float(np.mean(times))
     active = consts.kind != scene.INACTIVE
     build = jax.jit(neighbors.build, static_argnums=0)
@@ -102,8 +152,10 @@ def main(args) -> int:
     rows = []
     for l0 in args.l0:
         for prec in args.precision:
-            cfg = base.with_overrides({"l0": l0, "solver.precision": prec,
-                                       "solver.cg_tol": 1e-5 if prec == "float32" else 1e-8})
+            over = {"l0": l0, "solver.precision": prec, "solver.cg_tol": 1e-5 if prec == "float32" else 1e-8}
+            if getattr(args, "dt", 0):
+                over["solver.dt"] = args.dt
+            cfg = base.with_overrides(over)
             rows.append(bench_case(cfg, args.steps, args.repeats))
             print(f"done l0={l0} {prec}", file=sys.stderr, flush=True)
     dev = jax.devices()[0]
@@ -128,6 +180,7 @@ def _parser():
     ap.add_argument("--precision", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--dt", type=float, default=5e-4, help="time step, s (default 5e-4, the study's; 0: the config's)")
     return ap
 
 

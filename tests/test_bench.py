@@ -84,3 +84,22 @@ def test_profile_step_tiny(tmp_path):
     assert np.isfinite(float(rows["pressure solve"]["ms"]))  # its sign is noise on a tiny scene: no timing is asserted
     its = [float(k.split("(")[1].split()[0]) for k in (r["item"] for r in timed.values()) if "CG iterations" in k]
     assert len(its) == 3 and all(i >= 1 for i in its)
+
+
+def test_timing_refuses_a_broken_state(tmp_path):
+    """The benchmarks time a state a real run reaches: bench.warmed raises when its warm-up run
+    stops, and bench.timed_chunk raises when the timed chunk itself fails (here a speed bound of
+    1 mm/s, which the first steps off the lattice pass), rather than timing a broken state."""
+    from mpsjax import config, simulate
+    from mpsjax.bench import Warm
+
+    cfg = config.loads(SMALL_TANK).with_overrides({"solver.speed_max": 1e-3, "run.settle_time": 0.0})
+    with pytest.raises(RuntimeError, match="did not finish"):
+        bench.warmed(cfg, 0.02, 5)
+    prep = simulate.prepare(cfg)
+    fn, c = simulate.compiled_chunk(prep.static, 5, prep.state, prep.params, prep.consts)
+    with pytest.raises(RuntimeError, match="speed_fail"):
+        bench.timed_chunk(Warm(fn, prep.state, prep.params, prep.consts, prep.static, 5, c))
+    ok = bench.warmed(cfg.with_overrides({"solver.speed_max": 0.0}), 0.02, 5)
+    t, obs = bench.timed_chunk(ok)
+    assert t > 0 and obs["cg_iters"].shape == (5,) and int(ok.state.step) > 0

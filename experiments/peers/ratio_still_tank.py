@@ -1,0 +1,135 @@
+"""mpsjax against jax-sph on the reference tank, timed in one run: the speed ratio of issue 6.
+
+    python experiments/peers/ratio_still_tank.py [--rounds 3] [--dx 0.007]
+
+jax-sph cannot roll a tank (experiments/peers/README.md says why), so its side is the still
+reference tank (0.92 x 0.62 m, 0.31 m of water) at dx = l0, at the time step its own rule gives
+(the acoustic limit, 6.45e-5 s at dx = 0.007); mpsjax's side is Case 1 (8-degree roll at
+omega = 4 rad/s) at the same l0 and fluid count, float32, at the time steps in --mps-dt.
+
+The two are timed in alternating rounds on the same machine: each round runs jax-sph's timing row
+(`jaxsph_bench.py`: 25 warm-up steps, 7 chunks of 25 steps, median s/step) in its own environment
+(experiments/peers/.venv, made by setup_jaxsph.sh) as a subprocess, then times chunks of every
+mpsjax setting in this process (compiled once, before the first round, from the state a real run
+reaches after the config's 0.5 s relaxed start and 0.1 s of the roll).  A busy machine slows both sides of a round alike, so the per-round ratio is what is
+reported, with its spread over rounds.
+
+Writes experiments/results/peers/ratio_still_tank.{csv,md}.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import pathlib
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from mpsjax import bench, config, simulate  # noqa: E402
+
+PEER_PY = ROOT / "experiments" / "peers" / ".venv" / "bin" / "python"
+RES = ROOT / "experiments" / "results" / "peers"
+FAILED: dict = {}  # mpsjax dt -> why its warm-up run stopped
+
+
+def jaxsph_round(dx: float) -> dict:
+    """One jax-sph timing row of the still tank at dx (a subprocess in the peer's venv)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "row.csv")
+        cmd = [str(PEER_PY), str(ROOT / "experiments" / "peers" / "jaxsph_bench.py"), "--skip-acc",
+               "--scale-n", "--still-dx", str(dx), "--csv", out]
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        row = next(csv.DictReader(open(out)))
+    return {k: float(row[k]) for k in ("s_per_step_median", "dt", "particles_fluid", "particles_total")}
+
+
+def mps_live(l0: float, dts: list[float], steps: int, precision: str = "float32", warm: float = 0.1) -> dict:
+    """Case 1 at l0 for each dt, compiled, from its state after the config's relaxed start and
+    ``warm`` s into the roll (bench.warmed: the state a real run reaches)."""
+    live = {}
+    for dt in dts:
+        cfg = config.load(str(ROOT / "configs" / "study_case1.toml"),
+                          {"l0": l0, "solver.dt": dt, "run.progress": False, "solver.precision": precision,
+                           "solver.cg_tol": 1e-5 if precision == "float32" else 1e-8})
+        n_steps = max(1, int(round(steps * 5e-4 / dt)))  # the same simulated time per chunk
+        try:
+            w = bench.warmed(cfg, warm, n_steps)
+        except RuntimeError as e:  # this dt is beyond what the scene's stability allows: say so
+            print(f"mpsjax dt = {dt:g}: {e}", flush=True)
+            FAILED[dt] = str(e).split(": ", 1)[-1].split(";")[0]
+            continue
+        kinds = np.asarray(w.consts.kind)
+        live[dt] = dict(w=w, fluid=int((kinds == 0).sum()), total=int((kinds < 3).sum()))
+    return live
+
+
+def mps_round(live: dict) -> dict:
+    """(wall seconds per simulated second, CG iterations per step) of each mpsjax setting: the
+    faster of two chunks (bench.timed_chunk refuses a chunk that failed)."""
+    out = {}
+    for dt, v in live.items():
+        (t1, _), (t2, obs) = bench.timed_chunk(v["w"]), bench.timed_chunk(v["w"])
+        out[dt] = (min(t1, t2) / dt, float(np.mean(obs["cg_iters"])))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--dx", type=float, default=0.007)
+    ap.add_argument("--mps-dt", type=float, nargs="+", default=[5e-4, 1e-3])
+    ap.add_argument("--steps", type=int, default=40, help="mpsjax steps per timed chunk at dt = 5e-4")
+    ap.add_argument("--precision", default="float32", choices=("float32", "float64"))
+    ap.add_argument("--out", default=str(RES / "ratio_still_tank"))
+    a = ap.parse_args(argv)
+    if not PEER_PY.exists():
+        print(f"error: {PEER_PY} not found: run `bash experiments/peers/setup_jaxsph.sh` first", file=sys.stderr)
+        return 2
+    simulate.enable_compilation_cache()
+    live = mps_live(a.dx, a.mps_dt, a.steps, a.precision)
+    rows = []
+    for r in range(a.rounds):
+        load0 = os.getloadavg()[0]
+        js = jaxsph_round(a.dx)
+        js_cost = js["s_per_step_median"] / js["dt"]
+        mp = mps_round(live)
+        for dt, (cost, cg) in mp.items():
+            rows.append({"round": r + 1, "mps_dt": dt, "mps_wall_s_per_sim_s": cost, "mps_cg_per_step": cg,
+                         "jaxsph_dt": js["dt"], "jaxsph_wall_s_per_sim_s": js_cost, "ratio": js_cost / cost,
+                         "mps_fluid": live[dt]["fluid"], "mps_total": live[dt]["total"],
+                         "jaxsph_fluid": int(js["particles_fluid"]), "jaxsph_total": int(js["particles_total"]),
+                         "loadavg_1min": load0})
+            print(f"round {r + 1}: mpsjax dt={dt:g} {cost:8.1f} wall s/sim s, CG {cg:.1f} it/step | jax-sph dt={js['dt']:.3g} "
+                  f"{js_cost:8.1f} | ratio {js_cost / cost:5.1f}x (load {load0:.1f})", flush=True)
+    os.makedirs(os.path.dirname(a.out), exist_ok=True)
+    with open(a.out + ".csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    lines = [f"# mpsjax Case 1 ({a.precision}, configs/study_case1.toml) against jax-sph's still tank (float64), dx = l0 = {a.dx:g} m, "
+             f"{a.rounds} alternating rounds on one machine",
+             "", "| mpsjax dt, s | mpsjax wall s / sim s (median) | jax-sph dt, s | jax-sph wall s / sim s (median) "
+             "| ratio, median (min-max over rounds) | mpsjax CG it/step | particles mpsjax / jax-sph (fluid; total) |",
+             "|---|---|---|---|---|---|---|"]
+    for dt, why in FAILED.items():
+        lines.append(f"| {dt:g} | unstable: {why} | | | | | |")
+    for dt in live:
+        rs = [x for x in rows if x["mps_dt"] == dt]
+        rat = [x["ratio"] for x in rs]
+        lines.append(f"| {dt:g} | {np.median([x['mps_wall_s_per_sim_s'] for x in rs]):.1f} | {rs[0]['jaxsph_dt']:.3g} "
+                     f"| {np.median([x['jaxsph_wall_s_per_sim_s'] for x in rs]):.0f} | {np.median(rat):.1f}x "
+                     f"({min(rat):.1f}-{max(rat):.1f}) | {np.mean([x['mps_cg_per_step'] for x in rs]):.1f} | {rs[0]['mps_fluid']} / {rs[0]['jaxsph_fluid']}; "
+                     f"{rs[0]['mps_total']} / {rs[0]['jaxsph_total']} |")
+    open(a.out + ".md", "w").write("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
