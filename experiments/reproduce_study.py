@@ -13,8 +13,9 @@ Writes, under --out (default experiments/results/study):
     python experiments/reproduce_study.py                    # l0 = 0.007, 10 s (hours on 2 cores)
     python experiments/reproduce_study.py --l0 0.01 --end-time 4 --cases case1 case4
 
-A case whose output folder already holds a finished summary for the same resolved config is not
-run again (use --force), so an interrupted sweep continues where it stopped.
+A case whose output folder already holds a finished run of the same resolved config is not run
+again (use --force); one stopped part-way (killed, or stopped by a failure threshold since raised,
+solver.speed_max or solver.cfl_max) continues from its latest checkpoint.
 """
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from mpsjax import config, io, plot, simulate  # noqa: E402
+from mpsjax import checkpoint, config, io, plot, scene, simulate  # noqa: E402
 
 CASES = {
     "validation": "study_validation",
@@ -64,24 +65,43 @@ def case_config(name: str, args) -> config.Config:
     over = {"l0": args.l0, "run.end_time": args.end_time, "dim": args.dim, "run.progress": args.progress}
     if args.precision:
         over["solver.precision"] = args.precision
-    if args.dt:
-        over["solver.dt"] = args.dt
+    dt = dict(kv.split("=") for kv in args.case_dt).get(name) if args.case_dt else None
+    if dt or args.dt:
+        over["solver.dt"] = float(dt) if dt else args.dt
     cfg = config.load(str(ROOT / "configs" / f"{CASES[name]}.toml"), over)
     return cfg.with_overrides({"run.snapshot_times": snapshot_times(cfg.motion.frequency, cfg.run.end_time)})
 
 
+def _same_run(d: pathlib.Path, cfg: config.Config) -> bool:
+    """Whether d holds a run of cfg, but for the failure thresholds (checkpoint.RESUME_MAY_CHANGE),
+    which stop a run and do not change it."""
+    try:
+        checkpoint.check_config(str(d), cfg)
+        return True
+    except config.ConfigError:
+        return False
+
+
 def run_case(name: str, cfg: config.Config, out: pathlib.Path, force: bool) -> dict:
-    """Run one case unless a finished run of the same config is there already."""
+    """Run one case unless a finished run of it is there already: the same config, and, where a
+    failure threshold differs, one the finished run also met (its largest fluid speed and worst CFL).
+    A case stopped part-way (killed, or stopped by a threshold since raised) continues from its
+    latest checkpoint."""
     d = out / name
-    summ, conf = d / "summary.json", d / "config.toml"
-    if not force and summ.exists() and conf.exists() and conf.read_text() == config.to_toml(cfg):
+    summ = d / "summary.json"
+    same = not force and (d / "config.toml").exists() and _same_run(d, cfg)
+    if same and summ.exists():
         s = json.loads(summ.read_text())
-        if s.get("status") == "ok":
+        ser = io.read_series(str(summ.parent / "series.csv"))
+        fastest = max(ser["max_speed"]) if ser.get("max_speed") else float("inf")
+        met = fastest <= simulate.speed_bound(cfg, scene.build(cfg)) and s["worst_cfl"] <= cfg.solver.cfl_max
+        if s.get("status") == "ok" and met:
             print(f"{name}: kept the finished run in {d}", flush=True)
             return s
-    print(f"{name}: running ({cfg.dim}-D, l0 = {cfg.l0}, {cfg.run.end_time} s)", flush=True)
+    resume = same and checkpoint.latest(str(d)) is not None
+    print(f"{name}: {'resuming' if resume else 'running'} ({cfg.dim}-D, l0 = {cfg.l0}, {cfg.run.end_time} s)", flush=True)
     t0 = time.perf_counter()
-    s = simulate.run(cfg, str(d))
+    s = simulate.run(cfg, str(d), resume=resume)
     print(f"{name}: {s['status']} in {time.perf_counter() - t0:.0f} s; peaks {s['peaks']}", flush=True)
     return s
 
@@ -146,11 +166,21 @@ def main(argv=None) -> int:
     ap.add_argument("--dim", type=int, default=2, choices=(2, 3))
     ap.add_argument("--precision", choices=("float32", "float64"), default=None, help="default: the configs' (float64)")
     ap.add_argument("--dt", type=float, default=None, help="time step, s (default: the configs' 5e-4)")
+    ap.add_argument("--case-dt", nargs="+", default=None, metavar="CASE=DT",
+                    help="time step of a case, overriding --dt (e.g. case3=5e-4)")
     ap.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
     ap.add_argument("--out", default=str(ROOT / "experiments" / "results" / "study"))
     ap.add_argument("--force", action="store_true", help="rerun cases that already finished")
     ap.add_argument("--progress", action="store_true", help="progress bar per case")
     args = ap.parse_args(argv)
+    for kv in args.case_dt or []:
+        name, _, val = kv.partition("=")
+        try:
+            ok = name in CASES and float(val) > 0
+        except ValueError:
+            ok = False
+        if not ok:
+            ap.error(f"--case-dt {kv!r}: expected CASE=DT with CASE one of {list(CASES)} and DT > 0 (s)")
     simulate.enable_compilation_cache()
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

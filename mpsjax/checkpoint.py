@@ -195,19 +195,37 @@ def _flat(d: Any, prefix: str = "") -> dict:
     return {prefix: d}
 
 
-def config_difference(old: Config, new: Config) -> tuple[str, Any, Any] | None:
-    """The first differing dotted key of two configs as (key, old value, new value), or None.
-    A different number of [[probes]] (etc.) is reported as key ``probes`` with the two counts."""
+# Keys a resumed run may change: the failure thresholds (they stop a run, they do not change its
+# trajectory), so that a run stopped by a bound judged too tight continues from its checkpoint,
+# and the progress bar.
+RESUME_MAY_CHANGE = ("solver.speed_max", "solver.cfl_max", "run.progress")
+
+
+def config_difference(old: Config, new: Config, ignore=()) -> tuple[str, Any, Any] | None:
+    """The first differing dotted key of two configs as (key, old value, new value), or None;
+    keys in ``ignore`` are not compared.  A different number of [[probes]] (etc.) is reported as
+    key ``probes`` with the two counts."""
     a, b = _flat(to_dict(old)), _flat(to_dict(new))
     for k in list(a) + [k for k in b if k not in a]:
+        if k in ignore:
+            continue
         if a.get(k, "<unset>") != b.get(k, "<unset>"):
             return (k.removesuffix(".#") if k.endswith(".#") else k), a.get(k, "<unset>"), b.get(k, "<unset>")
     return None
 
 
+def changed_thresholds(out_dir: str, cfg: Config) -> list[str]:
+    """The keys of RESUME_MAY_CHANGE whose value in ``cfg`` differs from out_dir/config.toml's."""
+    from .config import load
+
+    a, b = _flat(to_dict(load(os.path.join(out_dir, "config.toml")))), _flat(to_dict(cfg))
+    return [k for k in RESUME_MAY_CHANGE if a.get(k) != b.get(k)]
+
+
 def check_config(out_dir: str, cfg: Config, meta: dict | None = None) -> None:
     """Raise ConfigError (exit code 2) unless ``out_dir/config.toml`` (and the checkpoint's copy in
-    ``meta``, if given) is the resolved ``cfg``; the message names the first differing key."""
+    ``meta``, if given) is the resolved ``cfg`` but for RESUME_MAY_CHANGE; the message names the
+    first differing key."""
     from .config import load, loads
 
     path = os.path.join(out_dir, "config.toml")
@@ -219,13 +237,15 @@ def check_config(out_dir: str, cfg: Config, meta: dict | None = None) -> None:
     if meta is not None and "config" in meta:
         sources.append((loads(meta["config"]), f"the checkpoint in {directory(out_dir)}"))
     for prev, where in sources:
-        diff = config_difference(prev, cfg)
+        diff = config_difference(prev, cfg, ignore=RESUME_MAY_CHANGE)
         if diff is not None:
             key, was, now = diff
             a, b = _flat(to_dict(prev)), _flat(to_dict(cfg))
-            n = sum(1 for k in set(a) | set(b) if not k.endswith(".#") and a.get(k, "<unset>") != b.get(k, "<unset>"))
+            n = sum(1 for k in set(a) | set(b) if not k.endswith(".#") and k not in RESUME_MAY_CHANGE
+                    and a.get(k, "<unset>") != b.get(k, "<unset>"))
             raise ConfigError(key, now, f"differs from {where}, where it is {was!r} ({n} key(s) differ): "
-                                        "--resume continues a run only with the same resolved config")
+                                        "--resume continues a run only with the same resolved config "
+                                        f"(but for {', '.join(RESUME_MAY_CHANGE)})")
 
 
 def resume_series(path: str, columns, rows: int) -> io.SeriesWriter:

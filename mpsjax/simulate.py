@@ -476,6 +476,12 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None, resume: bool = 
                                                        f"m = {meta['m']}, chunk {meta['chunk_len']}: not this config's")
     st, params, consts, sc = split(cfg, spec=ckpt.spec_from_json(meta["spec"]) if meta else None)
     mem_est, mem_avail = _check_memory(cfg, st, consts)  # before anything is compiled or written
+    changed = ckpt.changed_thresholds(out_dir, cfg) if meta is not None else []
+    if changed:  # a failure threshold changed (ckpt.RESUME_MAY_CHANGE): config.toml is what the rest runs with
+        _note(f"--resume: {', '.join(changed)} as given now; the run up to step {meta['step0']} is unchanged "
+              "(a failure threshold stops a run, it does not change it)")
+    if meta is not None and open(os.path.join(out_dir, "config.toml")).read() != to_toml(cfg):
+        io.write_text_atomic(os.path.join(out_dir, "config.toml"), to_toml(cfg))
     if meta is None:
         os.makedirs(out_dir, exist_ok=True)
         io.write_text_atomic(os.path.join(out_dir, "config.toml"), to_toml(cfg))

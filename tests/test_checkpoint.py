@@ -132,7 +132,8 @@ def test_sigkill_then_resume_matches_uninterrupted(reference, tmp_path):
 def test_resume_cuts_rows_after_the_checkpoint(reference, tmp_path, capsys):
     """A folder killed after writing rows past its latest checkpoint (and with a half-written row and a
     temporary / unfinalized checkpoint folder lying about): --resume drops those rows and rewrites them,
-    no row lost or repeated; a --resume whose config differs is exit code 2 naming the key."""
+    no row lost or repeated; a --resume whose config differs is exit code 2 naming the key, except
+    for a failure threshold (solver.speed_max here): it goes into config.toml and the run continues."""
     f, ref_out, ref = reference
     out = tmp_path / "cut"
     shutil.copytree(ref_out, out)
@@ -151,7 +152,9 @@ def test_resume_cuts_rows_after_the_checkpoint(reference, tmp_path, capsys):
     assert (out / "series.csv").read_text().endswith("0.615,1,2")  # nothing touched
 
     shutil.rmtree(out / "checkpoints" / "650")
-    s = simulate.run(config.load(str(f)), str(out), progress=False, resume=True)
+    s = simulate.run(config.load(str(f), {"solver.speed_max": 5.0}), str(out), progress=False, resume=True)
+    assert "as given now" in capsys.readouterr().err
+    assert config.load(str(out / "config.toml")).solver.speed_max == 5.0
     assert s["resumed_from_step"] == 400 and s["status"] == "ok"
     assert (out / "series.csv").read_text() == (ref_out / "series.csv").read_text()
     assert s["peaks"] == ref["peaks"] and s["checkpoints"]["steps"] == [300, 400, 500, 600]
