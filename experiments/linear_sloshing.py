@@ -9,6 +9,7 @@
    fit has components at omega and at the simulated omega_1 (from part 1).
 
     python experiments/linear_sloshing.py --l0 0.02 0.01 0.007
+    python experiments/linear_sloshing.py --l0 0.007 --dt 1e-3 --free-only   # natural frequency only
 
 Writes experiments/results/linear_sloshing.{csv,md}.
 """
@@ -77,6 +78,8 @@ def main(argv=None) -> int:
     ap.add_argument("--l0", type=float, nargs="+", default=[0.02, 0.01])
     ap.add_argument("--dt", type=float, default=None, help="time step, s (default: 1e-3 for l0 >= 0.015, else 5e-4)")
     ap.add_argument("--out", default=str(ROOT / "experiments" / "results"))
+    ap.add_argument("--free-only", action="store_true",
+                    help="only the natural frequency (writes natural_frequency.{md,csv} instead)")
     args = ap.parse_args(argv)
     simulate.enable_compilation_cache()
     rows_f, rows_r = [], []
@@ -87,7 +90,7 @@ def main(argv=None) -> int:
             rows_f.append(f)
             print(f, flush=True)
             w1s = 0.5 * (f["omega1_P1"] + f["omega1_P2"])
-            for om in (2.0, 4.0):
+            for om in () if args.free_only else (2.0, 4.0):
                 r = forced_roll(l0, dt, om, w1s, f"{tmp}/roll_{l0}_{om}")
                 rows_r.append(r)
                 print(r, flush=True)
@@ -100,14 +103,16 @@ def main(argv=None) -> int:
         w = 0.5 * (f["omega1_P1"] + f["omega1_P2"])
         md.append(f"| {f['l0']} | {f['dt']} | {f['depth']:.3f} | {f['omega1_theory']:.3f} | {f['omega1_P1']:.3f} | {f['omega1_P2']:.3f} | "
                   f"{100 * (w / f['omega1_theory'] - 1):+.2f} % | {100 * (w / 5.128 - 1):+.2f} % | {f['wall_s']:.0f} |")
-    md += ["", "Forced roll, 1 degree about the tank centre, amplitude at the forcing frequency:", "",
-           "| l0 (m) | ω (rad/s) | P1 sim / theory (Pa) | error | P2 sim / theory (Pa) | error | wall (s) |",
-           "| --- | --- | --- | --- | --- | --- | --- |"]
+    md += [] if args.free_only else [
+        "", "Forced roll, 1 degree about the tank centre, amplitude at the forcing frequency:", "",
+        "| l0 (m) | ω (rad/s) | P1 sim / theory (Pa) | error | P2 sim / theory (Pa) | error | wall (s) |",
+        "| --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows_r:
         md.append(f"| {r['l0']} | {r['omega']} | {r['amp_P1']:.1f} / {r['amp_P1_theory']:.1f} | {r['err_P1_pct']:+.1f} % | "
                   f"{r['amp_P2']:.1f} / {r['amp_P2_theory']:.1f} | {r['err_P2_pct']:+.1f} % | {r['wall_s']:.0f} |")
-    (out / "linear_sloshing.md").write_text("\n".join(md) + "\n")
-    with open(out / "linear_sloshing.csv", "w") as fh:
+    stem = "natural_frequency" if args.free_only else "linear_sloshing"
+    (out / f"{stem}.md").write_text("\n".join(md) + "\n")
+    with open(out / f"{stem}.csv", "w") as fh:
         keys = sorted({k for r in rows_f + rows_r for k in r})
         fh.write("kind," + ",".join(keys) + "\n")
         for kind, rows in (("free", rows_f), ("roll", rows_r)):
