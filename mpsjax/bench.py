@@ -24,6 +24,7 @@ import numpy as np
 
 from . import checkpoint, config, neighbors, scene, simulate
 
+
 class Warm(NamedTuple):
     """A config's compiled chunk and a state a real run reaches (see :func:`warmed`)."""
 

@@ -195,10 +195,11 @@ def _flat(d: Any, prefix: str = "") -> dict:
     return {prefix: d}
 
 
-# Keys a resumed run may change: the failure thresholds (they stop a run, they do not change its
-# trajectory), so that a run stopped by a bound judged too tight continues from its checkpoint,
-# and the progress bar.
-RESUME_MAY_CHANGE = ("solver.speed_max", "solver.cfl_max", "run.progress")
+# The failure thresholds: they stop a run, they do not change its trajectory, so a resumed run may
+# change them (a run stopped by a bound judged too tight continues from its checkpoint), and the
+# progress bar.
+THRESHOLDS = ("solver.speed_max", "solver.cfl_max")
+RESUME_MAY_CHANGE = THRESHOLDS + ("run.progress",)
 
 
 def config_difference(old: Config, new: Config, ignore=()) -> tuple[str, Any, Any] | None:
@@ -215,11 +216,11 @@ def config_difference(old: Config, new: Config, ignore=()) -> tuple[str, Any, An
 
 
 def changed_thresholds(out_dir: str, cfg: Config) -> list[str]:
-    """The keys of RESUME_MAY_CHANGE whose value in ``cfg`` differs from out_dir/config.toml's."""
+    """The keys of THRESHOLDS whose value in ``cfg`` differs from out_dir/config.toml's."""
     from .config import load
 
     a, b = _flat(to_dict(load(os.path.join(out_dir, "config.toml")))), _flat(to_dict(cfg))
-    return [k for k in RESUME_MAY_CHANGE if a.get(k) != b.get(k)]
+    return [k for k in THRESHOLDS if a.get(k) != b.get(k)]
 
 
 def check_config(out_dir: str, cfg: Config, meta: dict | None = None) -> None:

@@ -477,7 +477,7 @@ def run(cfg: Config, out_dir: str, progress: bool | None = None, resume: bool = 
     st, params, consts, sc = split(cfg, spec=ckpt.spec_from_json(meta["spec"]) if meta else None)
     mem_est, mem_avail = _check_memory(cfg, st, consts)  # before anything is compiled or written
     changed = ckpt.changed_thresholds(out_dir, cfg) if meta is not None else []
-    if changed:  # a failure threshold changed (ckpt.RESUME_MAY_CHANGE): config.toml is what the rest runs with
+    if changed:  # a failure threshold changed (ckpt.THRESHOLDS): config.toml is what the rest runs with
         _note(f"--resume: {', '.join(changed)} as given now; the run up to step {meta['step0']} is unchanged "
               "(a failure threshold stops a run, it does not change it)")
     if meta is not None and open(os.path.join(out_dir, "config.toml")).read() != to_toml(cfg):
