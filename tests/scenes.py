@@ -21,6 +21,11 @@ DESIGN_OVERRIDES = {
     "l0": 0.02, "baffles.0.thickness": 0.02, "baffles.0.height": 0.15, "solver.dt": 1e-3,
     "run.end_time": 0.15, "run.settle_time": 0.05, "run.output_interval": 0.01, "run.peak_after": 0.02,
     "motion.roll_amplitude": 2.0, "solver.precision": "float64", "run.progress": False,
+    # the package's default gradient form: the 2-degree roll needs nothing else, and the design
+    # tests' measured landscape (the optimiser against a fine sweep) is this form's; the study
+    # configs' (P_j + P_i) form, for the 8-degree roll, makes peak P1 over 0.15 s rougher in the
+    # baffle height (the optimiser from 3 starts, 8 iterations, then misses the sweep's best by 2 spacings)
+    "solver.gradient": "diff", "solver.gradient_correction": True, "solver.wall_pressure_in_gradient": "excluded",
 }
 
 
