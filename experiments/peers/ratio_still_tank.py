@@ -1,6 +1,6 @@
 """mpsjax against jax-sph on the reference tank, timed in one run: the speed ratio of issue 6.
 
-    python experiments/peers/ratio_still_tank.py [--rounds 3] [--dx 0.007]
+    python experiments/peers/ratio_still_tank.py [--rounds 3] [--dx 0.007] [--mps-dt 5e-4 7.5e-4]
 
 jax-sph cannot roll a tank (experiments/peers/README.md says why), so its side is the still
 reference tank (0.92 x 0.62 m, 0.31 m of water) at dx = l0, at the time step its own rule gives
@@ -31,11 +31,10 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from mpsjax import bench, config, simulate  # noqa: E402
+from mpsjax import bench, config, scene, simulate  # noqa: E402
 
 PEER_PY = ROOT / "experiments" / "peers" / ".venv" / "bin" / "python"
 RES = ROOT / "experiments" / "results" / "peers"
-FAILED: dict = {}  # mpsjax dt -> why its warm-up run stopped
 
 
 def jaxsph_round(dx: float) -> dict:
@@ -49,10 +48,12 @@ def jaxsph_round(dx: float) -> dict:
     return {k: float(row[k]) for k in ("s_per_step_median", "dt", "particles_fluid", "particles_total")}
 
 
-def mps_live(l0: float, dts: list[float], steps: int, precision: str = "float32", warm: float = 0.1) -> dict:
-    """Case 1 at l0 for each dt, compiled, from its state after the config's relaxed start and
-    ``warm`` s into the roll (bench.warmed: the state a real run reaches)."""
-    live = {}
+def mps_live(l0: float, dts: list[float], steps: int, precision: str = "float32",
+             warm: float = 0.1) -> tuple[dict, dict]:
+    """(live, failed): Case 1 at l0 for each dt, compiled, from its state after the config's relaxed
+    start and ``warm`` s into the roll (bench.warmed: the state a real run reaches); failed maps a
+    dt whose warm-up run stopped to why."""
+    live, failed = {}, {}
     for dt in dts:
         cfg = config.load(str(ROOT / "configs" / "study_case1.toml"),
                           {"l0": l0, "solver.dt": dt, "run.progress": False, "solver.precision": precision,
@@ -62,11 +63,11 @@ def mps_live(l0: float, dts: list[float], steps: int, precision: str = "float32"
             w = bench.warmed(cfg, warm, n_steps)
         except RuntimeError as e:  # this dt is beyond what the scene's stability allows: say so
             print(f"mpsjax dt = {dt:g}: {e}", flush=True)
-            FAILED[dt] = str(e).split(": ", 1)[-1].split(";")[0]
+            failed[dt] = str(e).split(": ", 1)[-1].split(";")[0]
             continue
         kinds = np.asarray(w.consts.kind)
-        live[dt] = dict(w=w, fluid=int((kinds == 0).sum()), total=int((kinds < 3).sum()))
-    return live
+        live[dt] = dict(w=w, fluid=int((kinds == scene.FLUID).sum()), total=int((kinds != scene.INACTIVE).sum()))
+    return live, failed
 
 
 def mps_round(live: dict) -> dict:
@@ -83,7 +84,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--dx", type=float, default=0.007)
-    ap.add_argument("--mps-dt", type=float, nargs="+", default=[5e-4, 1e-3])
+    ap.add_argument("--mps-dt", type=float, nargs="+", default=[5e-4, 7.5e-4])
     ap.add_argument("--steps", type=int, default=40, help="mpsjax steps per timed chunk at dt = 5e-4")
     ap.add_argument("--precision", default="float32", choices=("float32", "float64"))
     ap.add_argument("--out", default=str(RES / "ratio_still_tank"))
@@ -92,7 +93,7 @@ def main(argv=None) -> int:
         print(f"error: {PEER_PY} not found: run `bash experiments/peers/setup_jaxsph.sh` first", file=sys.stderr)
         return 2
     simulate.enable_compilation_cache()
-    live = mps_live(a.dx, a.mps_dt, a.steps, a.precision)
+    live, failed = mps_live(a.dx, a.mps_dt, a.steps, a.precision)
     rows = []
     for r in range(a.rounds):
         load0 = os.getloadavg()[0]
@@ -117,7 +118,7 @@ def main(argv=None) -> int:
              "", "| mpsjax dt, s | mpsjax wall s / sim s (median) | jax-sph dt, s | jax-sph wall s / sim s (median) "
              "| ratio, median (min-max over rounds) | mpsjax CG it/step | particles mpsjax / jax-sph (fluid; total) |",
              "|---|---|---|---|---|---|---|"]
-    for dt, why in FAILED.items():
+    for dt, why in failed.items():
         lines.append(f"| {dt:g} | unstable: {why} | | | | | |")
     for dt in live:
         rs = [x for x in rows if x["mps_dt"] == dt]
