@@ -161,7 +161,7 @@ def main(argv=None) -> int:
         "l0": a.l0, "solver.precision": a.precision,
         "solver.cg_tol": 1e-5 if a.precision == "float32" else 1e-8,
         # the package's default numerics (the study configs carry the (P_j + P_i) gradient form)
-        "solver.gradient": "diff", "solver.gradient_correction": True, "solver.wall_pressure_in_gradient": "excluded"})
+        **config.DEFAULT_GRADIENT_FORM})
     rows, facts = profile(cfg, a.steps, a.repeats, a.warm)
     print(table(rows, facts))
     os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)

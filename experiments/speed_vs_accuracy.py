@@ -46,8 +46,7 @@ BASE = {"solver.precision": "float32", "solver.cg_tol": 1e-5, "solver.dt": 5e-4,
         "run.progress": False, "run.checkpoint_keep": 0,
         # the package's default numerics, which this chart measures (the study configs now carry the
         # (P_j + P_i) gradient that holds the 8-degree roll for longer runs; see experiments/README.md)
-        "solver.gradient": "diff", "solver.gradient_correction": True, "solver.wall_pressure_in_gradient": "excluded",
-        "solver.speed_max": 0.0}
+        **config.DEFAULT_GRADIENT_FORM, "solver.speed_max": 0.0}
 SETTINGS = {
     "l0=0.02": {"l0": 0.02},
     "l0=0.014": {"l0": 0.014},

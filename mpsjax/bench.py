@@ -76,7 +76,7 @@ def timed_chunk(w: Warm) -> tuple[float, dict]:
     return dt, o
 
 
-FIELDS = ["l0", "precision", "particles", "fluid", "compile_s", "s_per_step", "s_per_step_std",
+FIELDS = ["l0", "precision", "preconditioner", "particles", "fluid", "compile_s", "s_per_step", "s_per_step_std",
           "particle_steps_per_s", "particle_steps_per_s_std", "cg_iters_mean", "share_neighbors", "share_solve"]
 
 
@@ -111,7 +111,7 @@ def bench_case(cfg: config.Config, steps: int, repeats: int) -> dict:
     share_solve = max(0.0, (t_step - t_cg1) / t_step * it / max(it - 1.0, 1.0))
     n = int(np.asarray(active).sum())
     pps = [n / t for t in times]
-    return {"l0": cfg.l0, "precision": cfg.solver.precision, "particles": n,
+    return {"l0": cfg.l0, "precision": cfg.solver.precision, "preconditioner": cfg.solver.cg_preconditioner, "particles": n,
             "fluid": int((np.asarray(consts.kind) == scene.FLUID).sum()), "compile_s": compile_s,
             "s_per_step": t_step, "s_per_step_std": float(np.std(times)), "particle_steps_per_s": float(np.mean(pps)),
             "particle_steps_per_s_std": float(np.std(pps)), "cg_iters_mean": it,
@@ -119,27 +119,29 @@ def bench_case(cfg: config.Config, steps: int, repeats: int) -> dict:
 
 
 def scaling(rows: list[dict]) -> list[str]:
-    """Per precision: how the cost per particle-step grows from the smallest to the largest scene
-    (with the CG iterations beside it, since they grow with resolution). Lines of text."""
+    """Per precision and preconditioner: how the cost per particle-step grows from the smallest to
+    the largest scene (with the CG iterations beside it, since they grow with resolution). Lines
+    of text."""
     out = []
-    for prec in sorted({r["precision"] for r in rows}):
-        rs = sorted((r for r in rows if r["precision"] == prec), key=lambda r: r["particles"])
+    for prec, pc in sorted({(r["precision"], r.get("preconditioner", "jacobi")) for r in rows}):
+        rs = sorted((r for r in rows if r["precision"] == prec and r.get("preconditioner", "jacobi") == pc),
+                    key=lambda r: r["particles"])
         if len(rs) < 2:
             continue
         a, b = rs[0], rs[-1]
         ratio = a["particle_steps_per_s"] / b["particle_steps_per_s"]
-        out.append(f"{prec}: cost per particle-step grows {ratio:.2f} times from {a['particles']} to {b['particles']} "
+        out.append(f"{prec}, {pc}: cost per particle-step grows {ratio:.2f} times from {a['particles']} to {b['particles']} "
                    f"particles; CG iterations per step {a['cg_iters_mean']:.1f} -> {b['cg_iters_mean']:.1f}")
     return out
 
 
 def table(rows: list[dict]) -> str:
     """Markdown table of benchmark rows."""
-    head = ("| l0 | precision | particles (fluid) | compile s | ms/step (std) | particle-steps/s (std) | "
-            "CG it/step | neighbours | solve |\n|---|---|---|---|---|---|---|---|---|")
+    head = ("| l0 | precision | preconditioner | particles (fluid) | compile s | ms/step (std) | particle-steps/s (std) | "
+            "CG it/step | neighbours | solve |\n|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
-        lines.append(f"| {r['l0']:g} | {r['precision']} | {r['particles']} ({r['fluid']}) | {r['compile_s']:.1f} | "
+        lines.append(f"| {r['l0']:g} | {r['precision']} | {r.get('preconditioner', 'jacobi')} | {r['particles']} ({r['fluid']}) | {r['compile_s']:.1f} | "
                      f"{1e3 * r['s_per_step']:.1f} ({1e3 * r['s_per_step_std']:.1f}) | "
                      f"{r['particle_steps_per_s']:.3g} ({r['particle_steps_per_s_std']:.2g}) | {r['cg_iters_mean']:.1f} | "
                      f"{100 * r['share_neighbors']:.0f} % | {100 * r['share_solve']:.0f} % |")
@@ -153,12 +155,14 @@ def main(args) -> int:
     rows = []
     for l0 in args.l0:
         for prec in args.precision:
-            over = {"l0": l0, "solver.precision": prec, "solver.cg_tol": 1e-5 if prec == "float32" else 1e-8}
-            if getattr(args, "dt", 0):
-                over["solver.dt"] = args.dt
-            cfg = base.with_overrides(over)
-            rows.append(bench_case(cfg, args.steps, args.repeats))
-            print(f"done l0={l0} {prec}", file=sys.stderr, flush=True)
+            for pc in getattr(args, "preconditioner", None) or [base.solver.cg_preconditioner]:
+                over = {"l0": l0, "solver.precision": prec, "solver.cg_tol": 1e-5 if prec == "float32" else 1e-8,
+                        "solver.cg_preconditioner": pc}
+                if getattr(args, "dt", 0):
+                    over["solver.dt"] = args.dt
+                cfg = base.with_overrides(over)
+                rows.append(bench_case(cfg, args.steps, args.repeats))
+                print(f"done l0={l0} {prec} {pc}", file=sys.stderr, flush=True)
     dev = jax.devices()[0]
     print(f"device: {dev.platform} ({dev.device_kind}), {os.cpu_count()} CPUs, {platform.processor() or platform.machine()}")
     print(table(rows))
@@ -173,16 +177,22 @@ def main(args) -> int:
     return 0
 
 
-def _parser():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """The benchmark's options (shared by this script and ``mpsjax bench``)."""
     ap.add_argument("--config", default=None, help="scene (default configs/hydrostatic.toml)")
-    ap.add_argument("--out", default="experiments/results/bench.csv")
+    ap.add_argument("--out", default="experiments/results/bench.csv", help="CSV file for the table")
     ap.add_argument("--l0", type=float, nargs="+", default=[0.01, 0.007])
     ap.add_argument("--precision", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
-    ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--preconditioner", nargs="+", default=None, choices=["jacobi", "multigrid", "none"],
+                    help="CG preconditioners to compare, one row each (default: the config's)")
+    ap.add_argument("--steps", type=int, default=50, help="timed steps per repeat")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--dt", type=float, default=5e-4, help="time step, s (default 5e-4, the study's; 0: the config's)")
     return ap
+
+
+def _parser():
+    return add_arguments(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
 
 
 if __name__ == "__main__":

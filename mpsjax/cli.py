@@ -67,14 +67,9 @@ def _parser() -> argparse.ArgumentParser:
     o.add_argument("--starts", default="3", help="a count (spread inside the bounds) or v1,v2,...")
     o.add_argument("--iters", type=int, default=15)
     o.add_argument("--lr", type=float, default=None, help="Adam step, parameter units (default (hi - lo)/10)")
-    b = sub.add_parser("bench", help="benchmark the step (see experiments/bench.py)")
-    b.add_argument("--config", default=None, help="scene (default configs/hydrostatic.toml)")
-    b.add_argument("--out", default="experiments/results/bench.csv", help="CSV file for the table")
-    b.add_argument("--l0", type=float, nargs="+", default=[0.01, 0.007])
-    b.add_argument("--precision", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
-    b.add_argument("--steps", type=int, default=50, help="timed steps per repeat")
-    b.add_argument("--repeats", type=int, default=5)
-    b.add_argument("--dt", type=float, default=5e-4, help="time step, s (default 5e-4, the study's; 0: the config's)")
+    from .bench import add_arguments as bench_arguments
+
+    bench_arguments(sub.add_parser("bench", help="benchmark the step (see experiments/bench.py)"))
     return p
 
 

@@ -78,7 +78,7 @@ SECTIONS: dict[str, dict[str, F]] = {
         "cg_tol": _num("float", 1e-8, "relative residual at which CG stops", lo=0.0, hi=0.1, lo_open=True),
         "cg_max_iter": _num("int", 1000, "CG iteration cap (hitting it is a reported failure)", lo=1, hi=100000),
         "cg_warm_start": F("bool", True, "start CG from the last step's pressure (false: from zero)"),
-        "cg_preconditioner": F("str", "jacobi", "CG preconditioner: 'jacobi' (the diagonal) or 'none'", choices=("jacobi", "none")),
+        "cg_preconditioner": F("str", "jacobi", "CG preconditioner: 'jacobi' (the diagonal), 'multigrid' (a V-cycle over the neighbour cells, mpsjax.multigrid: iterations that grow little with resolution) or 'none'", choices=("jacobi", "multigrid", "none")),
         "precision": F("str", "float64", "floating-point precision of the particle state", choices=("float32", "float64")),
         "gradient": F("str", "diff", "pressure-gradient pair term: 'sum' (P_j+P_i), 'min' (P_j-min P), 'diff' (P_j-P_i), 'cmps' (P_i+P_j-Pmin_i-Pmin_j)", choices=("sum", "min", "diff", "cmps")),
         "gradient_correction": F("bool", True, "multiply the gradient by the corrective matrix (exact for linear fields)"),
@@ -568,6 +568,25 @@ def to_toml(c: Config) -> str:
             lines += [f"{k} = {_toml_value(v)}" for k, v in t.items()]
             lines.append("")
     return "\n".join(lines)
+
+
+def defaults(*keys: str) -> dict[str, Any]:
+    """The schema defaults of dotted top-level or section keys (``"solver.gradient"``), as an
+    override dict for :func:`load`."""
+    out = {}
+    for key in keys:
+        sec, _, name = key.rpartition(".")
+        spec = SECTIONS.get(sec)
+        if spec is None or name not in spec:
+            raise KeyError(f"{key}: not a schema field of a section")
+        out[key] = spec[name].default
+    return out
+
+
+# the pressure-gradient form, as the package defaults it; the study configs override it with the
+# (P_j + P_i) form for the 8-degree roll, and the benchmarks and design tests pin it back with this
+GRADIENT_FORM_KEYS = ("solver.gradient", "solver.gradient_correction", "solver.wall_pressure_in_gradient")
+DEFAULT_GRADIENT_FORM = defaults(*GRADIENT_FORM_KEYS)
 
 
 def schema_markdown() -> str:

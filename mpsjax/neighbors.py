@@ -251,7 +251,7 @@ def _strides(n_cells) -> tuple:
     return tuple(strides)
 
 
-def _cell_coords(spec: NeighborSpec, positions: jax.Array) -> jax.Array:
+def cell_coords(spec: NeighborSpec, positions: jax.Array) -> jax.Array:
     """``(N, D)`` int32 cell coordinates, clipped to the grid."""
     lo = jnp.asarray(spec.lo, dtype=positions.dtype)
     c = jnp.floor((positions - lo) / spec.cell_size)
@@ -297,7 +297,7 @@ def build(spec: NeighborSpec, positions, active) -> NeighborList:
                             max_cell=jnp.int32(0), overflow=jnp.bool_(False))
 
     # 1. Sort particles by cell id (inactive ones, id n_total, go to the end).
-    coords = _cell_coords(spec, positions)  # (N, D)
+    coords = cell_coords(spec, positions)  # (N, D)
     cid = jnp.where(active, _linear(spec, coords), n_total).astype(jnp.int32)
     order = jnp.argsort(cid).astype(jnp.int32)  # (N,) particle ids by cell
     sorted_cid = cid[order]

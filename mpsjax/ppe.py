@@ -1,4 +1,4 @@
-"""The pressure Poisson equation: matrix-free operator, Jacobi preconditioner, PCG.
+"""The pressure Poisson equation: matrix-free operator, Jacobi (or multigrid) preconditioner, PCG.
 
 Written as A P = b over all N particles: rows of the unknowns (fluid and wall particles that are
 not on the free surface) hold
@@ -33,8 +33,8 @@ class SolveInfo(NamedTuple):
     residual: jnp.ndarray
 
 
-def make_operator(pr: Pairs, unknown, solid_or_fluid_j, coef: float, diag_extra, empty_zero=None, n0_lap: float = 0.0):
-    """The matvec x -> A x and its diagonal.
+def operator_weights(pr: Pairs, unknown, solid_or_fluid_j, coef: float, diag_extra, empty_zero=None, n0_lap: float = 0.0):
+    """The matrix A of the pressure equation as (off-diagonal weights, diagonal).
 
     pr: pair geometry; unknown: (N,) bool; solid_or_fluid_j: (N, K) float mask of neighbours that
     enter the Laplacian (fluid and wall, not dummy); coef: 2D/(n0 lambda), 1/m^2;
@@ -42,34 +42,57 @@ def make_operator(pr: Pairs, unknown, solid_or_fluid_j, coef: float, diag_extra,
     whose empty support (space with no particle of any kind: beyond the free surface) counts as
     P = 0 neighbours: their diagonal gains c max(n0_lap - sum_j W_ij over *all* neighbours, 0).
     Dummy neighbours are particles, not empty space: they stay out of both sums (a no-flux
-    boundary, as without the option).  Returns (matvec, diag (N,)).
+    boundary, as without the option).
+
+    Returns (off (N, K): c W_ij towards unknown neighbours, 0 elsewhere, so that an unknown row is
+    (A x)_i = diag_i x_i - sum_j off_ij x_j; diag (N,): 1 on the identity rows of non-unknowns).
     """
     w = pr.w_lap * solid_or_fluid_j
     unk_f = unknown.astype(w.dtype)
-    w_unk = w * gather(unk_f, pr.j)  # off-diagonal weights, only towards unknowns
+    off = coef * w * gather(unk_f, pr.j)
     wsum = jnp.sum(w, axis=1)
     if empty_zero is not None:
         empty = jnp.maximum(n0_lap - jnp.sum(pr.w_lap, axis=1), 0.0)
         wsum = jnp.where(empty_zero, wsum + empty, wsum)
     diag = jnp.where(unknown, coef * wsum + diag_extra, 1.0)
+    return off, diag
+
+
+def matvec_of(j, unknown, off, diag) -> Callable:
+    """x -> A x for the weights of :func:`operator_weights` over the neighbour table j (N, K)."""
 
     def matvec(x):
-        off = coef * jnp.sum(w_unk * gather(x, pr.j), axis=1)
-        return jnp.where(unknown, diag * x - off, x)
+        return jnp.where(unknown, diag * x - jnp.sum(off * gather(x, j), axis=1), x)
 
-    return matvec, diag
+    return matvec
 
 
-def pcg(matvec: Callable, b, x0, diag, tol, maxiter: int):
-    """Jacobi-preconditioned conjugate gradients from x0 until ||r|| <= tol ||b||.
+def make_operator(pr: Pairs, unknown, solid_or_fluid_j, coef: float, diag_extra, empty_zero=None, n0_lap: float = 0.0):
+    """The matvec x -> A x and its diagonal (arguments as :func:`operator_weights`).
+    Returns (matvec, diag (N,))."""
+    off, diag = operator_weights(pr, unknown, solid_or_fluid_j, coef, diag_extra, empty_zero, n0_lap)
+    return matvec_of(pr.j, unknown, off, diag), diag
 
-    b, x0, diag: (N,). Returns (x, SolveInfo).
+
+def _preconditioner(precond) -> Callable:
+    """r -> z: precond is a diagonal (N,) (Jacobi: z = r / diag) or a callable."""
+    if callable(precond):
+        return precond
+    inv_d = 1.0 / precond
+    return lambda r: inv_d * r
+
+
+def pcg(matvec: Callable, b, x0, precond, tol, maxiter: int):
+    """Preconditioned conjugate gradients from x0 until ||r|| <= tol ||b||.
+
+    b, x0: (N,); precond: the Jacobi diagonal (N,), or a callable r -> M^-1 r (symmetric positive
+    definite, e.g. :func:`mpsjax.multigrid.apply`). Returns (x, SolveInfo).
     """
-    inv_d = 1.0 / diag
+    psolve = _preconditioner(precond)
     bnorm = jnp.sqrt(jnp.vdot(b, b))
     thresh = (tol * bnorm) ** 2
     r0 = b - matvec(x0)
-    z0 = inv_d * r0
+    z0 = psolve(r0)
     rz0 = jnp.vdot(r0, z0)
 
     def cond(c):
@@ -82,7 +105,7 @@ def pcg(matvec: Callable, b, x0, diag, tol, maxiter: int):
         alpha = rz / jnp.vdot(p, ap)
         x = x + alpha * p
         r = r - alpha * ap
-        z = inv_d * r
+        z = psolve(r)
         rz_new = jnp.vdot(r, z)
         p = z + (rz_new / rz) * p
         return x, r, p, rz_new, k + 1
@@ -92,16 +115,19 @@ def pcg(matvec: Callable, b, x0, diag, tol, maxiter: int):
     return x, SolveInfo(k, res)
 
 
-def solve(matvec: Callable, b, x0, diag, tol, maxiter: int):
+def solve(matvec: Callable, b, x0, precond, tol, maxiter: int):
     """Solve A x = b (A symmetric positive definite, given by matvec) differentiably.
 
-    x0 is a warm start (not differentiated). Returns (x (N,), SolveInfo).
+    x0 is a warm start (not differentiated); precond as :func:`pcg` (a diagonal is not
+    differentiated; a callable's data must be, see :func:`mpsjax.multigrid.build`).
+    Returns (x (N,), SolveInfo).
     """
     x0 = lax.stop_gradient(x0)
-    diag = lax.stop_gradient(diag)
+    if not callable(precond):
+        precond = lax.stop_gradient(precond)
 
     def _solve(mv, rhs):
-        return pcg(mv, rhs, x0, diag, tol, maxiter)
+        return pcg(mv, rhs, x0, precond, tol, maxiter)
 
     return lax.custom_linear_solve(matvec, b, _solve, symmetric=True, has_aux=True)
 

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from . import baffles as baffles_mod, motion, neighbors, operators as ops, ppe, probes
+from . import baffles as baffles_mod, motion, multigrid, neighbors, operators as ops, ppe, probes
 from .kernels import Reference
 from .scene import DUMMY, FLUID, INACTIVE, WALL
 
@@ -270,10 +270,16 @@ def make_step(st: Static):
         b = jnp.where(unknown, -src, 0.0)
         fw_j = (fluid_j | wall_j).astype(state.pos.dtype)
         empty_zero = fluid if st.laplacian_empty == "zero" else None
-        matvec, diag = ppe.make_operator(pr, unknown, fw_j, ref.lap_coef, rho * params.compressibility / dt**2,
+        off, diag = ppe.operator_weights(pr, unknown, fw_j, ref.lap_coef, rho * params.compressibility / dt**2,
                                          empty_zero, ref.n0_lap)
+        matvec = ppe.matvec_of(pr.j, unknown, off, diag)
         x0 = jnp.where(unknown, state.p, 0.0) if st.cg_warm_start else jnp.zeros_like(state.p)
-        prec = diag if st.cg_preconditioner == "jacobi" else jnp.ones_like(diag)
+        if st.cg_preconditioner == "multigrid":
+            hier = multigrid.build(st.spec, r_star, pr, unknown, diag, off)
+            dims = multigrid.grid_dims(st.spec.n_cells)
+            prec = lambda r: multigrid.apply(hier, r, dims)  # noqa: E731
+        else:
+            prec = diag if st.cg_preconditioner == "jacobi" else jnp.ones_like(diag)
         p, info = ppe.solve(matvec, b, x0, prec, st.cg_tol, st.cg_max_iter)
         p = jnp.where(unknown, p, 0.0)
         if st.clamp_negative:

@@ -1,5 +1,7 @@
 """Small scenes shared by several test modules (one place, so they share compilations too)."""
 
+from mpsjax import config
+
 # a 0.4 x 0.4 tank, 0.2 m of water, l0 = 0.04: a few hundred particles, fast to compile and run
 SMALL_TANK = """
 dim = 2
@@ -25,7 +27,7 @@ DESIGN_OVERRIDES = {
     # tests' measured landscape (the optimiser against a fine sweep) is this form's; the study
     # configs' (P_j + P_i) form, for the 8-degree roll, makes peak P1 over 0.15 s rougher in the
     # baffle height (the optimiser from 3 starts, 8 iterations, then misses the sweep's best by 2 spacings)
-    "solver.gradient": "diff", "solver.gradient_correction": True, "solver.wall_pressure_in_gradient": "excluded",
+    **config.DEFAULT_GRADIENT_FORM,
 }
 
 
@@ -33,8 +35,6 @@ def design_config(**extra):
     """configs/study_case2.toml with DESIGN_OVERRIDES (and extra overrides, dotted keys as kwargs
     with '__' for '.')."""
     import os
-
-    from mpsjax import config
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     ov = dict(DESIGN_OVERRIDES)
