@@ -28,19 +28,29 @@ def main(argv=None) -> int:
     ap.add_argument("--end-time", type=float, default=3.0)
     ap.add_argument("--dt", type=float, default=1e-3)
     ap.add_argument("--case", default="study_case1")
+    ap.add_argument("--settle-time", type=float, default=None, help="relaxed start, s (default: the config's)")
+    ap.add_argument("--preconditioner", default="multigrid", choices=["jacobi", "multigrid"],
+                    help="CG preconditioner of both runs (default multigrid: the same answer to the CG tolerance, fewer iterations)")
+    ap.add_argument("--precision", default=None, choices=["float32", "float64"], help="default: the config's")
     ap.add_argument("--work", default="/tmp/mpsjax_2d3d")
     ap.add_argument("--out", default=str(ROOT / "experiments" / "results"))
     a = ap.parse_args(argv)
     simulate.enable_compilation_cache()
     res, series = {}, {}
     for dim in (2, 3):
-        cfg = config.load(str(ROOT / "configs" / f"{a.case}.toml"),
-                          {"dim": dim, "l0": a.l0, "run.end_time": a.end_time, "solver.dt": a.dt, "run.progress": False})
+        over = {"dim": dim, "l0": a.l0, "run.end_time": a.end_time, "solver.dt": a.dt, "run.progress": False,
+                "solver.cg_preconditioner": a.preconditioner}
+        if a.settle_time is not None:
+            over["run.settle_time"] = a.settle_time
+        if a.precision:
+            over["solver.precision"] = a.precision
+        cfg = config.load(str(ROOT / "configs" / f"{a.case}.toml"), over)
         out = f"{a.work}/{dim}d"
         res[dim] = simulate.run(cfg, out)
         series[dim] = {k: np.asarray(v) for k, v in io.read_series(f"{out}/series.csv").items()}
         print(dim, res[dim]["status"], res[dim]["peaks"], f"{res[dim]['wall_time_s']:.0f} s", flush=True)
-    md = [f"Case `{a.case}`, l0 = {a.l0}, Δt = {a.dt}, {a.end_time} s; peaks of the 5 ms box-filtered series for t ≥ 0.1 s.", "",
+    md = [f"Case `{a.case}`, l0 = {a.l0}, Δt = {a.dt}, {a.end_time} s after a {cfg.run.settle_time} s relaxed start, "
+          f"{cfg.solver.precision}, CG {a.preconditioner}; peaks of the 5 ms box-filtered series for t ≥ 0.1 s.", "",
           "| probe | peak 2-D (Pa) | peak 3-D (Pa) | 3-D vs 2-D | rms difference of the series (Pa) | rms of the 2-D series about its mean (Pa) |",
           "| --- | --- | --- | --- | --- | --- |"]
     n = min(len(series[2]["time"]), len(series[3]["time"]))

@@ -115,7 +115,7 @@ def start_spike(series: dict, probe: str, before: float) -> float:
 
 def table(rows: list[dict], out: pathlib.Path) -> None:
     """peaks.csv and peaks.md."""
-    cols = ["case", "omega", "baffle_z", "status", "simulated_s", "peak_P1", "dP1_vs_case1_pct", "peak_P2", "dP2_vs_case1_pct",
+    cols = ["case", "dt", "omega", "baffle_z", "status", "simulated_s", "peak_P1", "dP1_vs_case1_pct", "peak_P2", "dP2_vs_case1_pct",
             "raw_peak_P1", "raw_peak_P2", "start_spike_P1", "noise_P1", "noise_P2", "cg_mean", "cg_max",
             "worst_cfl", "escaped", "wall_time_s"]
     with open(out / "peaks.csv", "w") as fh:
@@ -123,10 +123,10 @@ def table(rows: list[dict], out: pathlib.Path) -> None:
         for r in rows:
             fh.write(",".join("" if r.get(c) is None else str(r.get(c)) for c in cols) + "\n")
     fmt = lambda v, n=0: "–" if v is None or (isinstance(v, float) and math.isnan(v)) else (f"{v:+.1f} %" if n == 2 else f"{v:.{n}f}")
-    md = ["| case | run | ω (rad/s) | baffle z (m) | peak P1 (Pa) | vs Case 1 | peak P2 (Pa) | vs Case 1 | raw peak P1 / P2 (Pa) | start spike P1 (Pa) | noise P1 / P2 (Pa rms) | CG mean / max | worst CFL | escaped | wall (s) |",
-          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    md = ["| case | run | Δt (s) | ω (rad/s) | baffle z (m) | peak P1 (Pa) | vs Case 1 | peak P2 (Pa) | vs Case 1 | raw peak P1 / P2 (Pa) | start spike P1 (Pa) | noise P1 / P2 (Pa rms) | CG mean / max | worst CFL | escaped | wall (s) |",
+          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
-        md.append(f"| {r['case']} | {r['status']}, {r['simulated_s']:.2f} s | {r['omega']:.1f} | {r['baffle_z'] if r['baffle_z'] is not None else '–'} | {fmt(r['peak_P1'])} | {fmt(r['dP1_vs_case1_pct'], 2)} | "
+        md.append(f"| {r['case']} | {r['status']}, {r['simulated_s']:.2f} s | {r['dt']:g} | {r['omega']:.1f} | {r['baffle_z'] if r['baffle_z'] is not None else '–'} | {fmt(r['peak_P1'])} | {fmt(r['dP1_vs_case1_pct'], 2)} | "
                   f"{fmt(r['peak_P2'])} | {fmt(r['dP2_vs_case1_pct'], 2)} | {fmt(r['raw_peak_P1'])} / {fmt(r['raw_peak_P2'])} | {fmt(r['start_spike_P1'])} | "
                   f"{fmt(r['noise_P1'])} / {fmt(r['noise_P2'])} | {r['cg_mean']:.0f} / {r['cg_max']} | {r['worst_cfl']:.3f} | {r['escaped']} | {r['wall_time_s']:.0f} |")
     (out / "peaks.md").write_text("\n".join(md) + "\n")
@@ -196,7 +196,7 @@ def main(argv=None) -> int:
         s, c = summaries[n], cfgs[n]
         rel = lambda p: (100 * (s["peaks"][p] / base["peaks"][p] - 1) if base and n != "case1" else None)
         rows.append({
-            "case": n, "omega": c.motion.frequency, "baffle_z": c.baffles[0].height if c.baffles else None,
+            "case": n, "dt": c.solver.dt, "omega": c.motion.frequency, "baffle_z": c.baffles[0].height if c.baffles else None,
             "status": s["status"], "simulated_s": s["simulated_time"], "peak_P1": s["peaks"]["P1"], "dP1_vs_case1_pct": rel("P1"),
             "peak_P2": s["peaks"]["P2"], "dP2_vs_case1_pct": rel("P2"),
             "raw_peak_P1": s["peaks_raw"]["P1"], "raw_peak_P2": s["peaks_raw"]["P2"],
@@ -205,7 +205,10 @@ def main(argv=None) -> int:
             "cg_mean": s["cg_iterations"]["mean"], "cg_max": s["cg_iterations"]["max"],
             "worst_cfl": s["worst_cfl"], "escaped": s["escaped_particles"], "wall_time_s": s["wall_time_s"]})
     table(rows, out)
-    note = f"{args.dim}-D, l0 = {args.l0} m, Δt = {cfgs[args.cases[0]].solver.dt} s; 5 ms box-filter means"
+    dts = {n: cfgs[n].solver.dt for n in args.cases}
+    dt_note = (f"Δt = {dts[args.cases[0]]:g} s" if len(set(dts.values())) == 1 else
+               "Δt = " + ", ".join(f"{n} {dt:g}" for n, dt in dts.items()) + " s")
+    note = f"{args.dim}-D, l0 = {args.l0} m, {dt_note}; 5 ms box-filter means"
     plot.time_histories([(TITLES[n], series[n]) for n in args.cases], ["P1", "P2"], str(out / "histories.png"),
                         title="Probe pressure on the left wall, 8° roll", filter_note=note)
     snapshot_figure(args.cases, cfgs, out)

@@ -61,6 +61,8 @@ SETTINGS = {
     "l0=0.01 float64": {"l0": 0.01, "solver.precision": "float64", "solver.cg_tol": 1e-8},
     "l0=0.01 skin=0.5": {"l0": 0.01, "solver.neighbor_skin": 0.5},
     "l0=0.01 wall_layers=2": {"l0": 0.01, "solver.wall_layers": 2},
+    "l0=0.007 multigrid": {"l0": 0.007, "solver.cg_preconditioner": "multigrid"},
+    "l0=0.005 multigrid": {"l0": 0.005, "solver.cg_preconditioner": "multigrid"},
 }
 REFERENCE = "l0=0.005"
 PROBES = ("P1", "P2")

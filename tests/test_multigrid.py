@@ -13,7 +13,7 @@ import pytest
 
 from mpsjax import config, multigrid, ppe, simulate
 from scenes import SMALL_TANK as SMALL
-from test_ppe import _system
+from test_ppe import _system, gradient_and_fd
 
 COARSEST = 2  # force several grid levels on the small scene
 
@@ -98,34 +98,16 @@ def test_gradient_through_multigrid_solve_matches_finite_differences():
     """d/dtheta of sum(c * P(theta)) with the multigrid preconditioner (rebuilt at each theta, held
     out of differentiation) equals central differences: the preconditioner changes how CG gets
     there, not the derivative of where it gets. Under vmap each member gets its own hierarchy."""
-    st0, pr0, unknown, fw = _system()
-    n = unknown.shape[0]
-    rng = np.random.default_rng(1)
-    b0 = jnp.where(unknown, jnp.asarray(rng.normal(size=n)) * 1e5, 0.0)
-    c = jnp.asarray(rng.normal(size=n))
-    cfg = config.loads(SMALL)
-    st, params, consts, _ = simulate.split(cfg)
-    idx = simulate.init_state(st, consts).nbr.idx
-    dims = multigrid.grid_dims(st.spec.n_cells, COARSEST)
-    from mpsjax import operators as ops
 
-    def loss(theta):
-        pos = consts.rest * (1.0 + 0.01 * theta)
-        pr = ops.pairs(pos, idx, st.re_nd, st.re_lap)
-        off, diag = ppe.operator_weights(pr, unknown, fw, st.ref.lap_coef, 1e3 * theta**2)
-        mv = ppe.matvec_of(pr.j, unknown, off, diag)
+    def precond_of(st, pos, pr, unknown, diag, off):
         h = multigrid.build(st.spec, pos, pr, unknown, diag, off, coarsest=COARSEST)
-        p, _ = ppe.solve(mv, b0 * (1.0 + theta), jnp.zeros(n), lambda r: multigrid.apply(h, r, dims), 1e-13, 5000)
-        return jnp.sum(c * p)
+        dims = multigrid.grid_dims(st.spec.n_cells, COARSEST)
+        return lambda r: multigrid.apply(h, r, dims)
 
-    theta = 0.3
-    g = float(jax.grad(loss)(theta))
-    h = 1e-4
-    fd = (float(loss(theta + h)) - float(loss(theta - h))) / (2 * h)
+    g, loss, fd = gradient_and_fd(precond_of)
     assert abs(g - fd) <= 1e-5 * max(abs(fd), 1e-12), (g, fd)
-    # and vmap over theta (a sweep) gives each member's own solve
-    both = np.asarray(jax.vmap(loss)(jnp.asarray([theta, theta + h])))
-    np.testing.assert_allclose(both, [float(loss(theta)), float(loss(theta + h))], rtol=1e-9)
+    both = np.asarray(jax.vmap(loss)(jnp.asarray([0.3, 0.31])))
+    np.testing.assert_allclose(both, [float(loss(0.3)), float(loss(0.31))], rtol=1e-9)
 
 
 @pytest.mark.parametrize("dim", [2, 3])

@@ -47,9 +47,11 @@ def test_pcg_matches_dense_solve():
     assert int(info2.iterations) <= 2
 
 
-def test_gradient_through_solve_matches_finite_differences():
-    """d/dtheta of sum(c * P(theta)), with theta in the source, the diagonal and the particle
-    positions (through the kernel weights), from the adjoint solve equals central differences."""
+def gradient_and_fd(precond_of=None):
+    """d/dtheta of sum(c * P(theta)), theta in the source, the diagonal and the particle positions
+    (through the kernel weights): (the jax.grad value, a function theta -> loss, its central
+    difference). precond_of(st, pos, pr, unknown, diag, off) gives the preconditioner (default:
+    the Jacobi diagonal)."""
     st0, pr0, unknown, fw = _system()
     n = unknown.shape[0]
     rng = np.random.default_rng(1)
@@ -62,14 +64,21 @@ def test_gradient_through_solve_matches_finite_differences():
     def loss(theta):
         pos = consts.rest * (1.0 + 0.01 * theta)
         pr = ops.pairs(pos, idx, st.re_nd, st.re_lap)
-        matvec, diag = ppe.make_operator(pr, unknown, fw, st.ref.lap_coef, 1e3 * theta**2)
-        p, _ = ppe.solve(matvec, b0 * (1.0 + theta), jnp.zeros(n), diag, 1e-13, 5000)
+        off, diag = ppe.operator_weights(pr, unknown, fw, st.ref.lap_coef, 1e3 * theta**2)
+        matvec = ppe.matvec_of(pr.j, unknown, off, diag)
+        prec = diag if precond_of is None else precond_of(st, pos, pr, unknown, diag, off)
+        p, _ = ppe.solve(matvec, b0 * (1.0 + theta), jnp.zeros(n), prec, 1e-13, 5000)
         return jnp.sum(c * p)
 
-    theta = 0.3
-    g = float(jax.grad(loss)(theta))
-    h = 1e-4
+    theta, h = 0.3, 1e-4
     fd = (float(loss(theta + h)) - float(loss(theta - h))) / (2 * h)
+    return float(jax.grad(loss)(theta)), loss, fd
+
+
+def test_gradient_through_solve_matches_finite_differences():
+    """d/dtheta of sum(c * P(theta)), with theta in the source, the diagonal and the particle
+    positions (through the kernel weights), from the adjoint solve equals central differences."""
+    g, loss, fd = gradient_and_fd()
     assert abs(g - fd) <= 1e-5 * max(abs(fd), 1e-12), (g, fd)
-    gj = float(jax.jvp(loss, (theta,), (1.0,))[1])
+    gj = float(jax.jvp(loss, (0.3,), (1.0,))[1])
     assert abs(gj - fd) <= 1e-5 * abs(fd)

@@ -1,11 +1,13 @@
 """mpsjax against jax-sph on the reference tank, timed in one run: the speed ratio of issue 6.
 
     python experiments/peers/ratio_still_tank.py [--rounds 3] [--dx 0.007] [--mps-dt 5e-4 7.5e-4]
+                                                 [--preconditioner jacobi multigrid]
 
 jax-sph cannot roll a tank (experiments/peers/README.md says why), so its side is the still
 reference tank (0.92 x 0.62 m, 0.31 m of water) at dx = l0, at the time step its own rule gives
 (the acoustic limit, 6.45e-5 s at dx = 0.007); mpsjax's side is Case 1 (8-degree roll at
-omega = 4 rad/s) at the same l0 and fluid count, float32, at the time steps in --mps-dt.
+omega = 4 rad/s) at the same l0 and fluid count, float32, at the time steps in --mps-dt, each with
+every CG preconditioner in --preconditioner.
 
 The two are timed in alternating rounds on the same machine: each round runs jax-sph's timing row
 (`jaxsph_bench.py`: 25 warm-up steps, 7 chunks of 25 steps, median s/step) in its own environment
@@ -49,34 +51,34 @@ def jaxsph_round(dx: float) -> dict:
 
 
 def mps_live(l0: float, dts: list[float], steps: int, precision: str = "float32",
-             warm: float = 0.1) -> tuple[dict, dict]:
-    """(live, failed): Case 1 at l0 for each dt, compiled, from its state after the config's relaxed
-    start and ``warm`` s into the roll (bench.warmed: the state a real run reaches); failed maps a
-    dt whose warm-up run stopped to why."""
+             warm: float = 0.1, preconditioners=("jacobi",)) -> tuple[dict, dict]:
+    """(live, failed): Case 1 at l0 for each (dt, CG preconditioner), compiled, from its state after
+    the config's relaxed start and ``warm`` s into the roll (bench.warmed: the state a real run
+    reaches); failed maps a setting whose warm-up run stopped to why."""
     live, failed = {}, {}
-    for dt in dts:
+    for dt, pc in [(dt, pc) for dt in dts for pc in preconditioners]:
         cfg = config.load(str(ROOT / "configs" / "study_case1.toml"),
                           {"l0": l0, "solver.dt": dt, "run.progress": False, "solver.precision": precision,
-                           "solver.cg_tol": 1e-5 if precision == "float32" else 1e-8})
+                           "solver.cg_tol": 1e-5 if precision == "float32" else 1e-8, "solver.cg_preconditioner": pc})
         n_steps = max(1, int(round(steps * 5e-4 / dt)))  # the same simulated time per chunk
         try:
             w = bench.warmed(cfg, warm, n_steps)
         except RuntimeError as e:  # this dt is beyond what the scene's stability allows: say so
-            print(f"mpsjax dt = {dt:g}: {e}", flush=True)
-            failed[dt] = str(e).split(": ", 1)[-1].split(";")[0]
+            print(f"mpsjax dt = {dt:g}, {pc}: {e}", flush=True)
+            failed[(dt, pc)] = str(e).split(": ", 1)[-1].split(";")[0]
             continue
         kinds = np.asarray(w.consts.kind)
-        live[dt] = dict(w=w, fluid=int((kinds == scene.FLUID).sum()), total=int((kinds != scene.INACTIVE).sum()))
+        live[(dt, pc)] = dict(w=w, fluid=int((kinds == scene.FLUID).sum()), total=int((kinds != scene.INACTIVE).sum()))
     return live, failed
 
 
 def mps_round(live: dict) -> dict:
-    """(wall seconds per simulated second, CG iterations per step) of each mpsjax setting: the
-    faster of two chunks (bench.timed_chunk refuses a chunk that failed)."""
+    """(wall seconds per simulated second, CG iterations per step) of each mpsjax setting (keyed
+    (dt, preconditioner)): the faster of two chunks (bench.timed_chunk refuses a chunk that failed)."""
     out = {}
-    for dt, v in live.items():
+    for key, v in live.items():
         (t1, _), (t2, obs) = bench.timed_chunk(v["w"]), bench.timed_chunk(v["w"])
-        out[dt] = (min(t1, t2) / dt, float(np.mean(obs["cg_iters"])))
+        out[key] = (min(t1, t2) / key[0], float(np.mean(obs["cg_iters"])))
     return out
 
 
@@ -87,26 +89,27 @@ def main(argv=None) -> int:
     ap.add_argument("--mps-dt", type=float, nargs="+", default=[5e-4, 7.5e-4])
     ap.add_argument("--steps", type=int, default=40, help="mpsjax steps per timed chunk at dt = 5e-4")
     ap.add_argument("--precision", default="float32", choices=("float32", "float64"))
+    ap.add_argument("--preconditioner", nargs="+", default=["jacobi"], choices=("jacobi", "multigrid"))
     ap.add_argument("--out", default=str(RES / "ratio_still_tank"))
     a = ap.parse_args(argv)
     if not PEER_PY.exists():
         print(f"error: {PEER_PY} not found: run `bash experiments/peers/setup_jaxsph.sh` first", file=sys.stderr)
         return 2
     simulate.enable_compilation_cache()
-    live, failed = mps_live(a.dx, a.mps_dt, a.steps, a.precision)
+    live, failed = mps_live(a.dx, a.mps_dt, a.steps, a.precision, preconditioners=a.preconditioner)
     rows = []
     for r in range(a.rounds):
         load0 = os.getloadavg()[0]
         js = jaxsph_round(a.dx)
         js_cost = js["s_per_step_median"] / js["dt"]
         mp = mps_round(live)
-        for dt, (cost, cg) in mp.items():
-            rows.append({"round": r + 1, "mps_dt": dt, "mps_wall_s_per_sim_s": cost, "mps_cg_per_step": cg,
+        for key, (cost, cg) in mp.items():
+            rows.append({"round": r + 1, "mps_dt": key[0], "mps_preconditioner": key[1], "mps_wall_s_per_sim_s": cost, "mps_cg_per_step": cg,
                          "jaxsph_dt": js["dt"], "jaxsph_wall_s_per_sim_s": js_cost, "ratio": js_cost / cost,
-                         "mps_fluid": live[dt]["fluid"], "mps_total": live[dt]["total"],
+                         "mps_fluid": live[key]["fluid"], "mps_total": live[key]["total"],
                          "jaxsph_fluid": int(js["particles_fluid"]), "jaxsph_total": int(js["particles_total"]),
                          "loadavg_1min": load0})
-            print(f"round {r + 1}: mpsjax dt={dt:g} {cost:8.1f} wall s/sim s, CG {cg:.1f} it/step | jax-sph dt={js['dt']:.3g} "
+            print(f"round {r + 1}: mpsjax dt={key[0]:g} {key[1]} {cost:8.1f} wall s/sim s, CG {cg:.1f} it/step | jax-sph dt={js['dt']:.3g} "
                   f"{js_cost:8.1f} | ratio {js_cost / cost:5.1f}x (load {load0:.1f})", flush=True)
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out + ".csv", "w", newline="") as f:
@@ -115,15 +118,15 @@ def main(argv=None) -> int:
         w.writerows(rows)
     lines = [f"# mpsjax Case 1 ({a.precision}, configs/study_case1.toml) against jax-sph's still tank (float64), dx = l0 = {a.dx:g} m, "
              f"{a.rounds} alternating rounds on one machine",
-             "", "| mpsjax dt, s | mpsjax wall s / sim s (median) | jax-sph dt, s | jax-sph wall s / sim s (median) "
+             "", "| mpsjax dt, s | CG preconditioner | mpsjax wall s / sim s (median) | jax-sph dt, s | jax-sph wall s / sim s (median) "
              "| ratio, median (min-max over rounds) | mpsjax CG it/step | particles mpsjax / jax-sph (fluid; total) |",
-             "|---|---|---|---|---|---|---|"]
-    for dt, why in failed.items():
-        lines.append(f"| {dt:g} | unstable: {why} | | | | | |")
-    for dt in live:
-        rs = [x for x in rows if x["mps_dt"] == dt]
+             "|---|---|---|---|---|---|---|---|"]
+    for key, why in failed.items():
+        lines.append(f"| {key[0]:g} | {key[1]} | unstable: {why} | | | | | |")
+    for key in live:
+        rs = [x for x in rows if (x["mps_dt"], x["mps_preconditioner"]) == key]
         rat = [x["ratio"] for x in rs]
-        lines.append(f"| {dt:g} | {np.median([x['mps_wall_s_per_sim_s'] for x in rs]):.1f} | {rs[0]['jaxsph_dt']:.3g} "
+        lines.append(f"| {key[0]:g} | {key[1]} | {np.median([x['mps_wall_s_per_sim_s'] for x in rs]):.1f} | {rs[0]['jaxsph_dt']:.3g} "
                      f"| {np.median([x['jaxsph_wall_s_per_sim_s'] for x in rs]):.0f} | {np.median(rat):.1f}x "
                      f"({min(rat):.1f}-{max(rat):.1f}) | {np.mean([x['mps_cg_per_step'] for x in rs]):.1f} | {rs[0]['mps_fluid']} / {rs[0]['jaxsph_fluid']}; "
                      f"{rs[0]['mps_total']} / {rs[0]['jaxsph_total']} |")
