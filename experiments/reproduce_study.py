@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from mpsjax import checkpoint, config, io, plot, scene, simulate  # noqa: E402
+from mpsjax import checkpoint, config, io, plot, simulate  # noqa: E402
 
 CASES = {
     "validation": "study_validation",
@@ -94,7 +94,7 @@ def run_case(name: str, cfg: config.Config, out: pathlib.Path, force: bool) -> d
         s = json.loads(summ.read_text())
         ser = io.read_series(str(summ.parent / "series.csv"))
         fastest = max(ser["max_speed"]) if ser.get("max_speed") else float("inf")
-        met = fastest <= simulate.speed_bound(cfg, scene.build(cfg)) and s["worst_cfl"] <= cfg.solver.cfl_max
+        met = fastest <= simulate.speed_bound(cfg) and s["worst_cfl"] <= cfg.solver.cfl_max
         if s.get("status") == "ok" and met:
             print(f"{name}: kept the finished run in {d}", flush=True)
             return s

@@ -63,6 +63,8 @@ SETTINGS = {
     "l0=0.01 wall_layers=2": {"l0": 0.01, "solver.wall_layers": 2},
     "l0=0.007 multigrid": {"l0": 0.007, "solver.cg_preconditioner": "multigrid"},
     "l0=0.005 multigrid": {"l0": 0.005, "solver.cg_preconditioner": "multigrid"},
+    # the setting of the 10x ratio against jax-sph (experiments/peers/ratio_still_tank.py)
+    "l0=0.007 dt=7.5e-4 multigrid": {"l0": 0.007, "solver.dt": 7.5e-4, "solver.cg_preconditioner": "multigrid"},
 }
 REFERENCE = "l0=0.005"
 PROBES = ("P1", "P2")

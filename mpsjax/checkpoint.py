@@ -202,25 +202,32 @@ THRESHOLDS = ("solver.speed_max", "solver.cfl_max")
 RESUME_MAY_CHANGE = THRESHOLDS + ("run.progress",)
 
 
-def config_difference(old: Config, new: Config, ignore=()) -> tuple[str, Any, Any] | None:
-    """The first differing dotted key of two configs as (key, old value, new value), or None;
+def config_differences(old: Config, new: Config, ignore=()) -> list[tuple[str, Any, Any]]:
+    """Every differing dotted key of two configs as (key, old value, new value), in schema order;
     keys in ``ignore`` are not compared.  A different number of [[probes]] (etc.) is reported as
     key ``probes`` with the two counts."""
     a, b = _flat(to_dict(old)), _flat(to_dict(new))
+    out = []
     for k in list(a) + [k for k in b if k not in a]:
         if k in ignore:
             continue
         if a.get(k, "<unset>") != b.get(k, "<unset>"):
-            return (k.removesuffix(".#") if k.endswith(".#") else k), a.get(k, "<unset>"), b.get(k, "<unset>")
-    return None
+            out.append(((k.removesuffix(".#") if k.endswith(".#") else k), a.get(k, "<unset>"), b.get(k, "<unset>")))
+    return out
+
+
+def config_difference(old: Config, new: Config, ignore=()) -> tuple[str, Any, Any] | None:
+    """The first of :func:`config_differences`, or None when the configs agree."""
+    diffs = config_differences(old, new, ignore)
+    return diffs[0] if diffs else None
 
 
 def changed_thresholds(out_dir: str, cfg: Config) -> list[str]:
     """The keys of THRESHOLDS whose value in ``cfg`` differs from out_dir/config.toml's."""
     from .config import load
 
-    a, b = _flat(to_dict(load(os.path.join(out_dir, "config.toml")))), _flat(to_dict(cfg))
-    return [k for k in THRESHOLDS if a.get(k) != b.get(k)]
+    changed = {k for k, _, _ in config_differences(load(os.path.join(out_dir, "config.toml")), cfg)}
+    return [k for k in THRESHOLDS if k in changed]
 
 
 def check_config(out_dir: str, cfg: Config, meta: dict | None = None) -> None:
@@ -238,12 +245,10 @@ def check_config(out_dir: str, cfg: Config, meta: dict | None = None) -> None:
     if meta is not None and "config" in meta:
         sources.append((loads(meta["config"]), f"the checkpoint in {directory(out_dir)}"))
     for prev, where in sources:
-        diff = config_difference(prev, cfg, ignore=RESUME_MAY_CHANGE)
-        if diff is not None:
-            key, was, now = diff
-            a, b = _flat(to_dict(prev)), _flat(to_dict(cfg))
-            n = sum(1 for k in set(a) | set(b) if not k.endswith(".#") and k not in RESUME_MAY_CHANGE
-                    and a.get(k, "<unset>") != b.get(k, "<unset>"))
+        diffs = config_differences(prev, cfg, ignore=RESUME_MAY_CHANGE)
+        if diffs:
+            key, was, now = diffs[0]
+            n = len(diffs)
             raise ConfigError(key, now, f"differs from {where}, where it is {was!r} ({n} key(s) differ): "
                                         "--resume continues a run only with the same resolved config "
                                         f"(but for {', '.join(RESUME_MAY_CHANGE)})")

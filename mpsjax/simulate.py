@@ -147,22 +147,24 @@ def get_param(params: Params, cfg: Config, key: str):
     return (leaf[index] if index is not None else leaf) / factor
 
 
-def speed_bound(cfg: Config, sc: scene_mod.Scene) -> float:
+def speed_bound(cfg: Config, sc: scene_mod.Scene | None = None) -> float:
     """The largest fluid speed a step may reach, m/s: solver.speed_max, or (0, the default) three
     times the free-fall speed over the tank height, 3 sqrt(2 g H), plus the walls' largest speed (roll
     amplitude x frequency x the farthest tank corner's distance from the roll centre, plus sway
     amplitude x frequency).  Water in a tank gets its speed from falling and from the walls; a
     run-away of the pressure solution passes this bound while CFL, containment and CG look fine
     (the factor 3 leaves room for jets: the dam break's fastest particle reaches 4.1 m/s, 1.4 times
-    sqrt(2 g H) of its 0.438 m tank)."""
+    sqrt(2 g H) of its 0.438 m tank). sc: the built scene, for its extent; without it the extent
+    comes from the config alone (:func:`mpsjax.scene.extent_of`, the same numbers)."""
     if cfg.solver.speed_max > 0:
         return float(cfg.solver.speed_max)
-    height = float(sc.extent[-1])
+    extent = scene_mod.extent_of(cfg) if sc is None else sc.extent
+    height = float(extent[-1])
     v = 3.0 * math.sqrt(2.0 * cfg.fluid.gravity * height)
     m = cfg.motion
     if m.kind != "none":
         c = np.asarray(motion_center(cfg), float)
-        corners = np.array(list(itertools.product(*[(0.0, float(e)) for e in sc.extent])))
+        corners = np.array(list(itertools.product(*[(0.0, float(e)) for e in extent])))
         r = float(np.max(np.linalg.norm(corners - c, axis=1)))
         roll = math.radians(m.roll_amplitude) if m.kind in ("roll", "roll_sway") else 0.0
         sway = m.sway_amplitude if m.kind in ("sway", "roll_sway") else 0.0

@@ -234,6 +234,7 @@ def test_speed_bound_default_and_runaway_stops(tmp_path, capsys):
 
     still = config.loads(SMALL_TANK)
     assert math.isclose(simulate.speed_bound(still, scene.build(still)), 3 * math.sqrt(2 * 9.81 * 0.4), rel_tol=1e-9)
+    assert simulate.speed_bound(still) == simulate.speed_bound(still, scene.build(still))
     rolled = config.load(os.path.join(CONFIGS, "study_case1.toml"), {"solver.speed_max": 0.0})
     assert config.load(os.path.join(CONFIGS, "study_case1.toml")).solver.speed_max == 4.0  # the study configs' own
     r = math.hypot(0.46, 0.31)  # the tank centre to a corner (the extent is rounded to l0 = 0.007: 0.917 x 0.623)
