@@ -118,8 +118,9 @@ def pcg(matvec: Callable, b, x0, precond, tol, maxiter: int):
 def solve(matvec: Callable, b, x0, precond, tol, maxiter: int):
     """Solve A x = b (A symmetric positive definite, given by matvec) differentiably.
 
-    x0 is a warm start (not differentiated); precond as :func:`pcg` (a diagonal is not
-    differentiated; a callable's data must be, see :func:`mpsjax.multigrid.build`).
+    x0 is a warm start (not differentiated); precond as :func:`pcg` (a diagonal is held out of
+    differentiation here; a callable's data by whoever builds it, as :func:`mpsjax.multigrid.build`
+    does: a preconditioner changes how CG converges, not the solution).
     Returns (x (N,), SolveInfo).
     """
     x0 = lax.stop_gradient(x0)
