@@ -145,6 +145,9 @@ def build(spec: neighbors.NeighborSpec, pos, pr: Pairs, unknown, diag, off_weigh
     empty = st[:, ns // 2] <= 0
     dense = jnp.where(jnp.diag(empty), 1.0, dense)
     chol = jnp.linalg.cholesky(dense)
+    # a coarsest matrix too ill-conditioned for the precision (NaN factor) falls back to its
+    # diagonal: a weaker preconditioner, never a NaN one (CG would stop on it and call it converged)
+    chol = jnp.where(jnp.all(jnp.isfinite(chol)), chol, jnp.diag(jnp.sqrt(jnp.abs(jnp.diag(dense)))))
     h = Hierarchy(cell, unk, _inv(jnp.where(unknown, diag, 0.0)), tuple(stencils), tuple(inv_dc), chol)
     return jax.tree_util.tree_map(jax.lax.stop_gradient, h)
 

@@ -128,3 +128,15 @@ def test_run_with_multigrid_matches_jacobi(tmp_path, dim):
         res[pc] = (np.asarray(io.read_series(str(tmp_path / pc / "series.csv"))["P"]), s["cg_iterations"]["mean"])
     np.testing.assert_allclose(res["multigrid"][0], res["jacobi"][0], rtol=1e-6)
     assert res["multigrid"][1] < res["jacobi"][1], res
+
+
+def test_coarsest_factor_never_nan():
+    """A coarsest matrix Cholesky cannot factor (here: the operator's sign flipped) falls back to
+    its diagonal, so the preconditioner stays finite (a NaN one would stop CG as if converged)."""
+    st, pr, unknown, fw = _system()
+    off, diag = ppe.operator_weights(pr, unknown, fw, st.ref.lap_coef, 0.0)
+    _, _, consts, _ = simulate.split(config.loads(SMALL))
+    h = multigrid.build(st.spec, consts.rest, pr, unknown, -diag, -off, coarsest=COARSEST)
+    assert np.isfinite(np.asarray(h.chol)).all()
+    z = multigrid.apply(h, jnp.where(unknown, 1.0, 0.0), multigrid.grid_dims(st.spec.n_cells, COARSEST))
+    assert np.isfinite(np.asarray(z)).all()
