@@ -8,8 +8,7 @@ coarse grid removes cheaply.
 
 Levels:
 
-* level 0 is the particles: the operator of :func:`mpsjax.ppe.make_operator`, smoothed by damped
-  Jacobi;
+* level 0 is the particles: the operator of :func:`mpsjax.ppe.make_operator`, smoothed by Jacobi;
 * level 1 is the neighbour list's cell grid (cells of edge >= re_lap, so that every nonzero
   A_ij joins a cell to itself or to one of its 3**D - 1 neighbours): each cell aggregates the
   *unknown* particles in it, and the level-1 matrix is the Galerkin product A_1 = P^T A P with the
@@ -47,7 +46,7 @@ __all__ = ["Hierarchy", "grid_dims", "build", "apply"]
 # Jacobi weight (Gershgorin: D^-1 A has its spectrum in (0, 2), so 1 converges) and the scaling of
 # each grid level's coarse correction (piecewise-constant aggregation under-corrects smooth error;
 # scaling by 1 < s < 2 keeps the cycle symmetric positive definite). Chosen by measurement,
-# experiments/README.md ("A multigrid preconditioner"): still water, from zero to 1e-8.
+# experiments/README.md ("Cost against scene size, and the multigrid preconditioner"): still water, from zero to 1e-8.
 OMEGA = 1.0
 COARSE_SCALE = 1.5
 
@@ -73,11 +72,11 @@ def _coarsen_maps(fine: tuple, coarse: tuple) -> tuple[np.ndarray, np.ndarray]:
     off = _offsets(dim)
     idx = np.stack(np.meshgrid(*[np.arange(n) for n in fine], indexing="ij"), -1).reshape(-1, dim)
     cidx = idx // 2
-    cstr = np.asarray([math.prod(coarse[d + 1:]) for d in range(dim)], np.int64)
+    cstr = np.asarray(neighbors.strides(coarse), np.int64)
     cell = cidx @ cstr
     # the coarse offset between the coarse cells of c and of c + o, each in {-1, 0, 1}
     co = (idx[:, None, :] + off[None]) // 2 - cidx[:, None, :]
-    s = ((co + 1) * np.asarray([3 ** (dim - 1 - d) for d in range(dim)])).sum(-1)
+    s = ((co + 1) * np.asarray(neighbors.strides((3,) * dim))).sum(-1)
     entry = cell[:, None] * 3**dim + s
     return cell, entry.reshape(-1)
 
@@ -90,8 +89,7 @@ def _neighbour_index(dims: tuple) -> tuple[np.ndarray, np.ndarray]:
     idx = np.stack(np.meshgrid(*[np.arange(n) for n in dims], indexing="ij"), -1).reshape(-1, dim)
     nb = idx[:, None, :] + off[None]
     inside = np.all((nb >= 0) & (nb < np.asarray(dims)), -1)
-    strides = np.asarray([math.prod(dims[d + 1:]) for d in range(dim)], np.int64)
-    return np.clip(nb, 0, np.asarray(dims) - 1) @ strides, inside
+    return np.clip(nb, 0, np.asarray(dims) - 1) @ np.asarray(neighbors.strides(dims), np.int64), inside
 
 
 class Hierarchy(NamedTuple):
@@ -121,11 +119,10 @@ def build(spec: neighbors.NeighborSpec, pos, pr: Pairs, unknown, diag, off_weigh
     ns = 3**dim
     dims = grid_dims(spec.n_cells, coarsest)
     coords = neighbors.cell_coords(spec, pos)  # (N, D) int32
-    strides = jnp.asarray([math.prod(dims[0][d + 1:]) for d in range(dim)], jnp.int32)
-    cell = coords @ strides
+    cell = coords @ jnp.asarray(neighbors.strides(dims[0]), jnp.int32)  # the list's own cell ids
     unk = unknown.astype(diag.dtype)
     off = jnp.clip(gather(coords, pr.j) - coords[:, None, :], -1, 1)  # sentinel: weight 0 anyway
-    s = jnp.sum((off + 1) * jnp.asarray([3 ** (dim - 1 - d) for d in range(dim)], jnp.int32), -1)
+    s = jnp.sum((off + 1) * jnp.asarray(neighbors.strides((3,) * dim), jnp.int32), -1)
     n1 = math.prod(dims[0])
     a = jnp.zeros((n1 * ns,), diag.dtype)
     a = a.at[(cell[:, None] * ns + s).reshape(-1)].add((-off_weight * unk[:, None]).reshape(-1))

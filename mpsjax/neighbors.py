@@ -171,10 +171,10 @@ def _host_maxima(spec: NeighborSpec, x: np.ndarray, chunk: int = 1 << 15) -> tup
     x = np.asarray(x, dtype=np.float64)
     n_cells = np.asarray(spec.n_cells)
     n_total = int(np.prod(n_cells))
-    strides = np.asarray(_strides(spec.n_cells))
+    stride = np.asarray(strides(spec.n_cells))
     coords = np.floor((x - np.asarray(spec.lo)) / spec.cell_size)
     coords = np.clip(np.nan_to_num(coords), 0, n_cells - 1).astype(np.int64)
-    cid = coords @ strides
+    cid = coords @ stride
     order = np.argsort(cid, kind="stable")
     occupancy = np.bincount(cid, minlength=n_total)
     start = np.cumsum(occupancy) - occupancy
@@ -192,7 +192,7 @@ def _host_maxima(spec: NeighborSpec, x: np.ndarray, chunk: int = 1 << 15) -> tup
         for off in offsets:
             nc = coords[sl] + off
             inside = np.all((nc >= 0) & (nc < n_cells), axis=1)
-            cand = table[np.where(inside, nc @ strides, n_total)]  # (chunk, cap)
+            cand = table[np.where(inside, nc @ stride, n_total)]  # (chunk, cap)
             with np.errstate(invalid="ignore"):  # inf - inf for escaped particles
                 d2 = np.sum((pos[cand] - x[sl, None, :]) ** 2, axis=-1)
             self_ = cand == np.arange(lo_i, lo_i + len(count))[:, None]
@@ -243,12 +243,12 @@ def grow(spec: NeighborSpec, nl: NeighborList, factor=1.5, short_max=None) -> Ne
 # --------------------------------------------------------------------------
 
 
-def _strides(n_cells) -> tuple:
+def strides(n_cells) -> tuple:
     """Row-major strides of the cell grid (last axis fastest)."""
-    strides = [1] * len(n_cells)
+    out = [1] * len(n_cells)
     for d in range(len(n_cells) - 2, -1, -1):
-        strides[d] = strides[d + 1] * int(n_cells[d + 1])
-    return tuple(strides)
+        out[d] = out[d + 1] * int(n_cells[d + 1])
+    return tuple(out)
 
 
 def cell_coords(spec: NeighborSpec, positions: jax.Array) -> jax.Array:
@@ -263,7 +263,7 @@ def cell_coords(spec: NeighborSpec, positions: jax.Array) -> jax.Array:
 
 def _linear(spec: NeighborSpec, coords: jax.Array) -> jax.Array:
     """Row-major linear cell id of int32 cell coordinates ``(..., D)``."""
-    return coords @ jnp.asarray(_strides(spec.n_cells), dtype=jnp.int32)
+    return coords @ jnp.asarray(strides(spec.n_cells), dtype=jnp.int32)
 
 
 def build(spec: NeighborSpec, positions, active) -> NeighborList:
