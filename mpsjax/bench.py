@@ -105,12 +105,13 @@ def timed_chunk(w: Warm) -> tuple[float, dict]:
 
 
 FIELDS = ["l0", "precision", "preconditioner", "particles", "fluid", "compile_s", "s_per_step", "s_per_step_std",
-          "particle_steps_per_s", "particle_steps_per_s_std", "cg_iters_mean", "share_neighbors", "share_solve"]
+          "particle_steps_per_s", "particle_steps_per_s_std", "cg_iters_mean", "rebuilds", "share_neighbors", "share_solve"]
 
 
 def bench_case(cfg: config.Config, steps: int, repeats: int) -> dict:
     """Time one config from the state after its relaxed start and 0.05 s (:func:`warmed`): returns
-    a row of FIELDS."""
+    a row of FIELDS (rebuilds: the fraction of the timed steps that rebuilt the neighbour list;
+    share_neighbors: those rebuilds' cost, a standalone build times that fraction, over the step's)."""
     import jax
     import jax.numpy as jnp
 
@@ -120,11 +121,12 @@ def bench_case(cfg: config.Config, steps: int, repeats: int) -> dict:
     st, params, consts, state, compile_s = w.static, w.params, w.consts, w.state, w.compile_s
     big = jnp.int32(2**30)
     timed_chunk(w)  # first call after compiling
-    times, iters = [], []
+    times, iters, rebuilds = [], [], []
     for _ in range(repeats):
         t, obs = timed_chunk(w)
         times.append(t)
         iters.append(float(np.mean(obs["cg_iters"])))
+        rebuilds.append(float(np.mean(obs["rebuilt"])))
     t_step = float(np.mean(times))
     active = consts.kind != scene.INACTIVE
     build = jax.jit(neighbors.build, static_argnums=0)
@@ -148,7 +150,8 @@ def bench_case(cfg: config.Config, steps: int, repeats: int) -> dict:
             "fluid": int((np.asarray(consts.kind) == scene.FLUID).sum()), "compile_s": compile_s,
             "s_per_step": t_step, "s_per_step_std": float(np.std(times)), "particle_steps_per_s": float(np.mean(pps)),
             "particle_steps_per_s_std": float(np.std(pps)), "cg_iters_mean": it,
-            "share_neighbors": t_nbr / t_step, "share_solve": share_solve}
+            "rebuilds": float(np.mean(rebuilds)), "share_neighbors": t_nbr * float(np.mean(rebuilds)) / t_step,
+            "share_solve": share_solve}
 
 
 def scaling(rows: list[dict]) -> list[str]:
@@ -171,12 +174,13 @@ def scaling(rows: list[dict]) -> list[str]:
 def table(rows: list[dict]) -> str:
     """Markdown table of benchmark rows."""
     head = ("| l0 | precision | preconditioner | particles (fluid) | compile s | ms/step (std) | particle-steps/s (std) | "
-            "CG it/step | neighbours | solve |\n|---|---|---|---|---|---|---|---|---|---|")
+            "CG it/step | rebuilds/step | neighbours | solve |\n|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         lines.append(f"| {r['l0']:g} | {r['precision']} | {r.get('preconditioner', 'jacobi')} | {r['particles']} ({r['fluid']}) | {r['compile_s']:.1f} | "
                      f"{1e3 * r['s_per_step']:.1f} ({1e3 * r['s_per_step_std']:.1f}) | "
                      f"{r['particle_steps_per_s']:.3g} ({r['particle_steps_per_s_std']:.2g}) | {r['cg_iters_mean']:.1f} | "
+                     f"{r.get('rebuilds', 1.0):.2f} | "
                      f"{100 * r['share_neighbors']:.0f} % | {100 * r['share_solve']:.0f} % |")
     return "\n".join(lines)
 

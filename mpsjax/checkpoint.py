@@ -29,7 +29,7 @@ from . import io, neighbors
 from .config import Config, ConfigError, to_dict
 
 SUBDIR = "checkpoints"
-FORMAT = 2  # 2: a batch of members (state with a leading member axis, per-member records)
+FORMAT = 3  # 2: a batch of members (state with a leading member axis, per-member records); 3: the neighbour list keeps the positions it was built at (its Verlet skin test)
 _COMMIT_FILE = "commit_success.txt"  # written by orbax into a checkpoint before its final rename
 
 
@@ -162,7 +162,7 @@ def spec_from_json(d: dict) -> neighbors.NeighborSpec:
                                   n_cells=tuple(int(x) for x in d["n_cells"]), cell_size=float(d["cell_size"]),
                                   cell_capacity=int(d["cell_capacity"]), capacity=int(d["capacity"]),
                                   short_cutoff=float(d.get("short_cutoff", 0.0)),
-                                  short_capacity=int(d.get("short_capacity", 0)))
+                                  short_capacity=int(d.get("short_capacity", 0)), skin=float(d.get("skin", 0.0)))
 
 
 # --------------------------------------------------------------------------- resume checks

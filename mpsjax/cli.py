@@ -52,6 +52,11 @@ def _parser() -> argparse.ArgumentParser:
                             "checkpoint, start from scratch")
         g.add_argument("--overwrite", action="store_true", help="replace the run already in DIR (its outputs are removed)")
 
+    def cpu_devices_arg(q):
+        q.add_argument("--cpu-devices", type=int, default=0, metavar="N",
+                       help="on a CPU, split the members over N host devices that run at once (default 0: one per "
+                            "core, at most one per member; 1: all members vmapped on one device)")
+
     def objective_args(q):
         q.add_argument("--objective", default="peak:P1", help="peak:PROBE, mean:PROBE, force:left or force:right")
         q.add_argument("--temperature", type=float, default=None, help="smooth-max temperature, Pa (default 50)")
@@ -70,6 +75,7 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--values", required=True, help="start:stop:count or v1,v2,...")
     sw.add_argument("--batch", type=int, default=None, help="members per compiled call (default: what memory allows)")
     sw.add_argument("--distributed", action="store_true", help="call jax.distributed.initialize() first (several processes)")
+    cpu_devices_arg(sw)
     sw.add_argument("--no-plot", action="store_true", help="skip plot_sweep.png")
     g = sub.add_parser("grad", help="objective and its derivative with respect to traced parameters")
     common(g, None)
@@ -88,10 +94,38 @@ def _parser() -> argparse.ArgumentParser:
     o.add_argument("--iters", type=int, default=15)
     o.add_argument("--lr", type=float, default=None, help="Adam step, parameter units (default (hi - lo)/10)")
     o.add_argument("--overwrite", action="store_true", help="replace the optimisation already in --out")
+    cpu_devices_arg(o)
     from .bench import add_arguments as bench_arguments  # noqa: E402  (argparse only: bench imports jax lazily below)
 
     bench_arguments(sub.add_parser("bench", help="benchmark the step (see experiments/bench.py)"))
     return p
+
+
+def cpu_device_count(asked: int, members: int, cores: int | None = None) -> int:
+    """How many CPU devices a batch of ``members`` is split over: ``asked`` when > 0, else one per
+    core (os.sched_getaffinity, else os.cpu_count), at most one per member.  A single XLA CPU
+    computation keeps two cores only partly busy (its threads wait on each other between the
+    step's many small kernels); members on separate devices run as separate computations at once
+    (experiments/bench_sweep.py measures the throughput)."""
+    import os
+
+    if asked > 0:
+        return asked
+    if cores is None:
+        try:
+            cores = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            cores = os.cpu_count() or 1
+    return max(1, min(cores, members))
+
+
+def _member_count(args, extra) -> int:
+    """Members of a sweep (--values) or an optimisation (--starts), from the validated arguments."""
+    if args.cmd == "sweep":
+        return len(extra["values"]) if isinstance(extra, dict) and "values" in extra else 1
+    if isinstance(extra, dict) and "starts" in extra:
+        return len(extra["starts"])
+    return 1
 
 
 def _error(e: Exception) -> int:
@@ -144,6 +178,11 @@ def main(argv=None) -> int:
     import jax  # after validation, so a typo costs no start-up
 
     jax.config.update("jax_enable_x64", True)
+    if args.cmd in ("sweep", "optimize") and not getattr(args, "distributed", False):
+        try:
+            jax.config.update("jax_num_cpu_devices", cpu_device_count(args.cpu_devices, _member_count(args, extra)))
+        except RuntimeError:  # JAX already started in this process (main() called from Python): its devices stay
+            pass
     from . import problem
 
     problem.enable_compilation_cache()
@@ -190,6 +229,8 @@ def _check_design_args(args, cfg) -> dict:
     keys = args.param if isinstance(args.param, list) else [args.param]
     for k in keys:
         traced_key(cfg, k)
+    if args.cmd in ("sweep", "optimize") and args.cpu_devices < 0:
+        raise ConfigError("--cpu-devices", args.cpu_devices, "must be >= 0 (0: one per core)")
     if args.cmd == "sweep":
         extra["values"] = parse_values(args.values)
         member_configs(cfg, keys[0], extra["values"])

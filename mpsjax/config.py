@@ -95,7 +95,7 @@ SECTIONS: dict[str, dict[str, F]] = {
         "shifting_max": _num("float", 0.1, "largest shift per step, in l0", lo=0.0, hi=1.0),
         "wall_layers": _num("int", 0, "solid layers solved in the pressure equation (0: as many as re_lap reaches)", lo=0, hi=10),
         "dummy_layers": _num("int", 0, "solid layers outside them, in number density only (0: as many as re_nd reaches)", lo=0, hi=10),
-        "neighbor_skin": _num("float", 0.0, "neighbour-list margin beyond re_lap, in l0 (the list built at r* also serves the next step's viscous term)", lo=0.0, hi=2.0),
+        "neighbor_skin": _num("float", 0.3, "Verlet skin of the neighbour list beyond re_lap, in l0: the list is rebuilt only when a particle has moved half of it since the last build (0: rebuilt every step)", lo=0.0, hi=2.0),
         "speed_max": _num("float", 0.0, "a step whose largest fluid speed exceeds this, m/s, is a reported failure (a run-away no other check sees); 0: 3 sqrt(2 g H) + the walls' largest speed, H the tank height", lo=0.0, hi=1e4),
         "cfl_max": _num("float", 0.5, "a step with max|u| dt / l0 above this is a reported failure", lo=0.0, hi=10.0, lo_open=True),
     },

@@ -23,8 +23,7 @@ the slices its own devices own) and must call :func:`put`, the jitted function a
 in the same order, since each is a collective program.
 
 This module imports only ``jax`` and ``numpy`` and changes no JAX setting when imported; the
-settings :func:`initialize` needs are applied inside it.  (Importing it through the ``mpsjax``
-package still runs ``mpsjax/__init__.py``, which enables float64.)
+settings :func:`initialize` needs are applied inside it.
 """
 from __future__ import annotations
 

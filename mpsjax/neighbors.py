@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["NeighborSpec", "NeighborList", "allocate", "build", "grow"]
+__all__ = ["NeighborSpec", "NeighborList", "allocate", "build", "grow", "short", "stale", "update"]
 
 # Cells are made this much larger than the cutoff so that float rounding in
 # ``floor((x - lo) / cell_size)`` cannot separate a true neighbour pair by
@@ -53,9 +53,17 @@ class NeighborSpec(NamedTuple):
         cell_size: cell edge length [m], ``>= cutoff``.
         cell_capacity: maximum number of particles stored per cell.
         capacity: ``K``, maximum number of neighbours stored per particle.
-        short_cutoff: radius [m] of the short list (:func:`shorten`), ``<= cutoff``;
-            0 when there is none.
-        short_capacity: ``Ks``, neighbours stored per particle in the short list (0: none).
+        short_cutoff: radius [m] of the short list, ``<= cutoff``; 0 when there is none.
+        short_capacity: ``Ks`` (0: none). With a short list each row of ``idx`` is split in two
+            sections: slots ``[0, Ks)`` hold the neighbours closer than ``short_cutoff + skin``
+            (the short list, :func:`short`: the operators whose kernel reaches only the short
+            radius loop over Ks slots), slots ``[Ks, K)`` the others; each section has its valid
+            entries first.
+        skin: the part of ``cutoff`` [m] that is margin (a Verlet skin): a list built at
+            positions r0 holds every pair closer than ``cutoff - skin`` (and its short section
+            every pair closer than ``short_cutoff``) at any positions r with
+            ``max |r - r0| <= skin / 2`` (:func:`stale`, :func:`update`). 0: no reuse, a list is
+            valid only at the positions it was built at.
     """
 
     dim: int
@@ -67,6 +75,7 @@ class NeighborSpec(NamedTuple):
     capacity: int
     short_cutoff: float = 0.0
     short_capacity: int = 0
+    skin: float = 0.0
 
 
 class NeighborList(NamedTuple):
@@ -77,19 +86,25 @@ class NeighborList(NamedTuple):
 
     Attributes:
         idx: ``(N, K)`` int32 neighbour indices.  Valid entries come first in
-            each row (in cell order), the rest is padded with the sentinel
-            ``N``.
+            each row (in cell order; in each of the two sections when the spec has a short
+            list), the rest is padded with the sentinel ``N``.
         count: ``(N,)`` int32 true number of neighbours found; may exceed
             ``K`` on overflow (then only the first ``K`` are stored).
         max_cell: ``()`` int32 largest cell occupancy seen.
-        overflow: ``()`` bool, true when ``any(count > K)`` or
-            ``max_cell > cell_capacity``; the list is then incomplete.
+        overflow: ``()`` bool, true when a section or a cell is too small (a count above its
+            capacity, ``max_cell > cell_capacity``); the list is then incomplete.
+        ref: ``(N, D)`` the positions [m] it was built at (for the skin test of
+            :func:`stale`); None in lists made on the host only to size buffers (:func:`grow`).
+        near: ``(N,)`` int32 true number of neighbours closer than ``short_cutoff + skin``
+            (0 without a short list); None in host lists.
     """
 
     idx: jax.Array
     count: jax.Array
     max_cell: jax.Array
     overflow: jax.Array
+    ref: jax.Array | None = None
+    near: jax.Array | None = None
 
 
 # --------------------------------------------------------------------------
@@ -103,7 +118,7 @@ def _sized(value: int, factor: float, minimum: int) -> int:
 
 
 def allocate(positions, active, cutoff, lo, hi, *, capacity_factor=1.3,
-             min_capacity=8, short_cutoff=0.0) -> NeighborSpec:
+             min_capacity=8, short_cutoff=0.0, skin=0.0) -> NeighborSpec:
     """Make a :class:`NeighborSpec` sized for the given configuration (host).
 
     The grid covers the box ``[lo, hi]`` plus one cell of margin on each side;
@@ -122,6 +137,8 @@ def allocate(positions, active, cutoff, lo, hi, *, capacity_factor=1.3,
         min_capacity: lower bound for both capacities.
         short_cutoff: radius [m] of a short list (0 < short_cutoff < cutoff), sized the same
             way; 0 for none.
+        skin: the margin [m] included in ``cutoff`` (0 <= skin < cutoff): see
+            :class:`NeighborSpec`.  A short list needs short_cutoff + skin < cutoff (else none).
 
     Returns:
         The spec (all fields plain Python values).
@@ -145,29 +162,33 @@ def allocate(positions, active, cutoff, lo, hi, *, capacity_factor=1.3,
     n_cells = tuple(int(math.ceil((h - l) / cell_size)) + 2 for l, h in zip(lo, hi))
     grid_lo = tuple(float(l - cell_size) for l in lo)
 
-    spec = NeighborSpec(dim=dim, cutoff=cutoff, lo=grid_lo, n_cells=n_cells,
-                        cell_size=cell_size, cell_capacity=1, capacity=1)
-    max_cell, max_count = _host_maxima(spec, positions[active])
-    spec = spec._replace(
-        cell_capacity=_sized(max_cell, capacity_factor, min_capacity),
-        capacity=_sized(max_count, capacity_factor, min_capacity),
-    )
+    skin = float(skin)
+    if not 0.0 <= skin < cutoff:
+        raise ValueError(f"skin must be in [0, cutoff = {cutoff}), got {skin}")
     short_cutoff = float(short_cutoff)
-    if 0.0 < short_cutoff < cutoff:
-        _, short_count = _host_maxima(spec._replace(cutoff=short_cutoff), positions[active])
-        spec = spec._replace(short_cutoff=short_cutoff,
-                             short_capacity=min(spec.capacity, _sized(short_count, capacity_factor, min_capacity)))
-    return spec
+    if not short_cutoff + skin < cutoff:
+        short_cutoff = 0.0
+    spec = NeighborSpec(dim=dim, cutoff=cutoff, lo=grid_lo, n_cells=n_cells,
+                        cell_size=cell_size, cell_capacity=1, capacity=1, skin=skin)
+    cuts = (cutoff, short_cutoff + skin) if short_cutoff > 0.0 else (cutoff,)
+    max_cell, counts = _host_counts(spec, positions[active], cuts)
+    spec = spec._replace(cell_capacity=_sized(max_cell, capacity_factor, min_capacity))
+    if short_cutoff > 0.0:
+        ks = _sized(counts[1].max(initial=0), capacity_factor, min_capacity)
+        kf = _sized((counts[0] - counts[1]).max(initial=0), capacity_factor, min_capacity)
+        return spec._replace(capacity=ks + kf, short_cutoff=short_cutoff, short_capacity=ks)
+    return spec._replace(capacity=_sized(counts[0].max(initial=0), capacity_factor, min_capacity))
 
 
-def _host_maxima(spec: NeighborSpec, x: np.ndarray, chunk: int = 1 << 15) -> tuple:
-    """Exact (max cell occupancy, max neighbour count) of positions ``x`` (M, D).
+def _host_counts(spec: NeighborSpec, x: np.ndarray, cutoffs: tuple, chunk: int = 1 << 15) -> tuple:
+    """(max cell occupancy, per-cutoff (M,) int neighbour counts) of positions ``x`` (M, D)
+    (each cutoff <= spec.cutoff, strict ``<``).
 
     numpy version of :func:`build`'s cell search (no JAX compile on the host
     path); ``x`` holds only active particles.
     """
     if len(x) == 0:
-        return 0, 0
+        return 0, tuple(np.zeros(0, np.int64) for _ in cutoffs)
     x = np.asarray(x, dtype=np.float64)
     n_cells = np.asarray(spec.n_cells)
     n_total = int(np.prod(n_cells))
@@ -185,57 +206,66 @@ def _host_maxima(spec: NeighborSpec, x: np.ndarray, chunk: int = 1 << 15) -> tup
     table = np.concatenate([table, np.full((1, cap), -1)])  # empty cell n_total
     pos = np.concatenate([x, np.zeros((1, spec.dim))])      # row -1 -> dummy
     offsets = np.array(list(itertools.product((-1, 0, 1), repeat=spec.dim)))
-    max_count = 0
+    counts = tuple(np.zeros(len(x), np.int64) for _ in cutoffs)
     for lo_i in range(0, len(x), chunk):
         sl = slice(lo_i, lo_i + chunk)
-        count = np.zeros(len(x[sl]), dtype=np.int64)
         for off in offsets:
             nc = coords[sl] + off
             inside = np.all((nc >= 0) & (nc < n_cells), axis=1)
             cand = table[np.where(inside, nc @ stride, n_total)]  # (chunk, cap)
             with np.errstate(invalid="ignore"):  # inf - inf for escaped particles
                 d2 = np.sum((pos[cand] - x[sl, None, :]) ** 2, axis=-1)
-            self_ = cand == np.arange(lo_i, lo_i + len(count))[:, None]
-            count += np.sum((cand >= 0) & ~self_ & (d2 < spec.cutoff ** 2), axis=1)
-        max_count = max(max_count, int(count.max()))
-    return cap, max_count
+            ok = (cand >= 0) & (cand != np.arange(lo_i, lo_i + len(x[sl]))[:, None])
+            for c, cut in zip(counts, cutoffs):
+                c[sl] += np.sum(ok & (d2 < cut ** 2), axis=1)
+    return cap, counts
 
 
-def grow(spec: NeighborSpec, nl: NeighborList, factor=1.5, short_max=None) -> NeighborSpec:
+def _host_maxima(spec: NeighborSpec, x: np.ndarray) -> tuple:
+    """Exact (max cell occupancy, max neighbour count within spec.cutoff) of positions ``x`` (M, D)."""
+    cap, (count,) = _host_counts(spec, x, (spec.cutoff,))
+    return cap, int(count.max(initial=0))
+
+
+def grow(spec: NeighborSpec, nl: NeighborList, factor=1.5, short_max=None, far_max=None) -> NeighborSpec:
     """Return a spec with larger buffers after an overflow (host).
 
     Only ``nl.count`` and ``nl.max_cell`` are read (``idx`` / ``overflow`` may
-    be ``None``, e.g. a list rebuilt from per-step maxima); they may carry any
-    leading batch axes (vmapped builds, scanned steps): maxima are taken over
-    everything.  Overflow is detected as ``max(count) > capacity`` or
-    ``max(max_cell) > cell_capacity``.  Without overflow the spec is returned
-    unchanged.  Otherwise the new spec has
-    ``cell_capacity >= factor * max(max_cell)`` and
-    ``capacity >= factor * max(count)``; when cells overflowed the counts are
-    underestimates, so the count is additionally scaled by
-    ``max_cell / cell_capacity`` (capped at ``3**dim * cell_capacity``, the
-    number of candidates, beyond which capacity is useless).  Capacities never
-    shrink.  One call is usually enough; callers should still rebuild and
-    repeat while ``overflow`` is set.  ``short_max`` (any shape): the largest
-    short-list count seen (:func:`shorten`); the short capacity grows the same
-    way when it is exceeded.
+    be ``None``, e.g. a list rebuilt from per-step maxima); they, ``short_max`` and ``far_max``
+    may carry any leading batch axes (vmapped builds, scanned steps): maxima are taken over
+    everything.  Without a short list overflow is ``max(count) > capacity`` or
+    ``max(max_cell) > cell_capacity``; with one, ``short_max`` (the largest count of the short
+    section, ``nl.near``) above ``short_capacity`` or ``far_max`` (the largest ``count - near``;
+    ``max(count)`` when not given) above ``capacity - short_capacity``.  Without overflow the
+    spec is returned unchanged.  Otherwise each overflowing size becomes ``factor`` times the
+    largest seen (``cell_capacity`` from ``max_cell``); when cells overflowed the counts are
+    underestimates, so they are additionally scaled by ``max_cell / cell_capacity`` (capped at
+    ``3**dim * cell_capacity``, the number of candidates, beyond which capacity is useless).
+    Capacities never shrink.  One call is usually enough; callers should still rebuild and
+    repeat while ``overflow`` is set.
     """
-    if spec.short_capacity and short_max is not None:
-        s_max = int(np.max(np.asarray(short_max), initial=0))
-        if s_max > spec.short_capacity:
-            spec = spec._replace(short_capacity=_sized(s_max, factor, 1))
-    max_count = int(np.max(np.asarray(nl.count), initial=0))
-    max_cell = int(np.max(np.asarray(nl.max_cell), initial=0))
+    mx = lambda a: int(np.max(np.asarray(a), initial=0))  # noqa: E731
+    max_count, max_cell = mx(nl.count), mx(nl.max_cell)
     cell_over = max_cell > spec.cell_capacity
-    if not cell_over and max_count <= spec.capacity:
-        return spec._replace(short_capacity=min(spec.short_capacity, spec.capacity))
+    if spec.short_capacity:
+        ks, kf = spec.short_capacity, spec.capacity - spec.short_capacity
+        sections = [(mx(short_max) if short_max is not None else 0, ks),
+                    (mx(far_max) if far_max is not None else max_count, kf)]
+    else:
+        sections = [(max_count, spec.capacity)]
+    if not cell_over and all(c <= k for c, k in sections):
+        return spec
+    # something overflowed: every buffer gets head-room for what was seen
     cell_capacity = max(spec.cell_capacity, _sized(max_cell, factor, 1))
-    if cell_over:
-        max_count = int(math.ceil(max_count * max_cell / spec.cell_capacity))
-    capacity = max(spec.capacity,
-                   min(_sized(max_count, factor, 1), 3 ** spec.dim * cell_capacity))
-    return spec._replace(cell_capacity=cell_capacity, capacity=capacity,
-                         short_capacity=min(spec.short_capacity, capacity))
+    limit = 3 ** spec.dim * cell_capacity
+    sizes = []
+    for count, cap in sections:
+        if cell_over:  # counts from overflowed cells are underestimates
+            count = int(math.ceil(count * max_cell / spec.cell_capacity))
+        sizes.append(max(cap, min(_sized(count, factor, 1), limit)) if (cell_over or count > cap) else cap)
+    if spec.short_capacity:
+        return spec._replace(cell_capacity=cell_capacity, capacity=sizes[0] + sizes[1], short_capacity=sizes[0])
+    return spec._replace(cell_capacity=cell_capacity, capacity=sizes[0])
 
 
 # --------------------------------------------------------------------------
@@ -294,7 +324,8 @@ def build(spec: NeighborSpec, positions, active) -> NeighborList:
     if n == 0:
         return NeighborList(idx=jnp.zeros((0, k), jnp.int32),
                             count=jnp.zeros((0,), jnp.int32),
-                            max_cell=jnp.int32(0), overflow=jnp.bool_(False))
+                            max_cell=jnp.int32(0), overflow=jnp.bool_(False), ref=positions,
+                            near=jnp.zeros((0,), jnp.int32))
 
     # 1. Sort particles by cell id (inactive ones, id n_total, go to the end).
     coords = cell_coords(spec, positions)  # (N, D)
@@ -339,13 +370,52 @@ def build(spec: NeighborSpec, positions, active) -> NeighborList:
             & (r2 < spec.cutoff * spec.cutoff))
     count = jnp.sum(mask, axis=1, dtype=jnp.int32)
 
-    # 6. Compact valid candidates into the first K slots of each row
-    #    (cumsum + dropping scatter: on CPU several times faster than a
-    #    stable argsort / top_k of the mask).
-    idx = _compact(cand, mask, k, sentinel)
+    # 6. Compact valid candidates into the first K slots of each row, or, with a short list,
+    #    the near ones into the first Ks and the others into the rest (cumsum + dropping
+    #    scatter: on CPU several times faster than a stable argsort / top_k of the mask).
+    ks = spec.short_capacity
+    if ks:
+        rs = spec.short_cutoff + spec.skin
+        near_mask = mask & (r2 < rs * rs)
+        near = jnp.sum(near_mask, axis=1, dtype=jnp.int32)
+        idx = jnp.concatenate([_compact(cand, near_mask, ks, sentinel),
+                               _compact(cand, mask & ~near_mask, k - ks, sentinel)], axis=1)
+        overflow = jnp.any(near > ks) | jnp.any(count - near > k - ks)
+    else:
+        near = jnp.zeros_like(count)
+        idx = _compact(cand, mask, k, sentinel)
+        overflow = jnp.any(count > k)
+    overflow = overflow | (max_cell > cap)
+    return NeighborList(idx=idx, count=count, max_cell=max_cell, overflow=overflow,
+                        ref=jax.lax.stop_gradient(positions), near=near)
 
-    overflow = jnp.any(count > k) | (max_cell > cap)
-    return NeighborList(idx=idx, count=count, max_cell=max_cell, overflow=overflow)
+
+def stale(spec: NeighborSpec, nl: NeighborList, positions, active) -> jax.Array:
+    """``()`` bool: whether ``nl`` may miss a pair closer than ``cutoff - skin`` at
+    ``positions`` (N, D) [m], i.e. some active particle moved more than ``skin / 2`` since the
+    build (two particles approach by at most twice that).  Always true without a skin."""
+    if spec.skin <= 0.0:
+        return jnp.asarray(True)
+    d = positions - nl.ref
+    d2 = jnp.sum(d * d, axis=-1)
+    moved = jnp.max(jnp.where(active, d2, 0.0), initial=0.0)
+    return ~(moved <= (0.5 * spec.skin) ** 2)  # NaN positions count as stale
+
+
+def update(spec: NeighborSpec, nl: NeighborList, positions, active, axis_name=None):
+    """``(list, rebuilt)``: ``nl`` kept where it is still valid at ``positions`` (:func:`stale`),
+    else rebuilt there (:func:`build`); rebuilt: ``()`` bool.
+
+    Under ``jax.vmap`` a batched test would make ``lax.cond`` evaluate both branches for every
+    member; give the vmapped axis' ``axis_name`` and the members rebuild together, when any of
+    them needs it, so that the build is skipped for real."""
+    need = stale(spec, nl, positions, active)
+    if spec.skin <= 0.0:
+        return build(spec, positions, active), need
+    if axis_name is not None:
+        need = jax.lax.pmax(need.astype(jnp.int32), axis_name) > 0
+    new = jax.lax.cond(need, lambda: build(spec, positions, active), lambda: nl)
+    return new, need
 
 
 def _compact(cand: jax.Array, mask: jax.Array, k: int, sentinel) -> jax.Array:
@@ -362,17 +432,7 @@ def _compact(cand: jax.Array, mask: jax.Array, k: int, sentinel) -> jax.Array:
     return out.at[rows, pos].set(cand, mode="drop")
 
 
-def shorten(spec: NeighborSpec, idx, r2):
-    """The short list: the entries of a list (idx (N, K), squared distances r2 (N, K), m^2, at
-    the current positions) closer than ``spec.short_cutoff``, compacted into
-    ``spec.short_capacity`` slots.
-
-    Operators whose kernel reaches only the short radius (number density, gradient, divergence,
-    collision, shifting: re_nd) then loop over Ks slots instead of K (the list is sized for the
-    Laplacian's re_lap, about (re_lap / re_nd)^D times more).  Returns (idx_s (N, Ks) int32 padded
-    with the sentinel N, count (N,) int32: the true number, which exceeds Ks on overflow).
-    """
-    n = idx.shape[0]
-    mask = (idx < n) & (r2 < spec.short_cutoff * spec.short_cutoff)
-    count = jnp.sum(mask, axis=1, dtype=jnp.int32)
-    return _compact(idx, mask, spec.short_capacity, jnp.int32(n)), count
+def short(spec: NeighborSpec, idx):
+    """The short section of a list's table idx (N, K): (N, Ks) (the whole table without a short
+    list)."""
+    return idx[:, :spec.short_capacity] if spec.short_capacity else idx

@@ -27,12 +27,14 @@ def norm(x, axis=-1, keepdims=False):
 
 
 class Pairs(NamedTuple):
-    """Pair geometry. j: (N, K) neighbour index; valid: (N, K) bool; rij: (N, K, D) r_j - r_i, m;
-    r2: (N, K) |r_ij|^2, m^2; w_nd, w_lap: (N, K) kernel weights at re_nd and re_lap (0 where invalid)."""
+    """Pair geometry. j: (N, K) neighbour index; valid: (N, K) bool; rij: tuple of D arrays (N, K),
+    the components of r_j - r_i, m (one array per axis: a trailing D axis is several times slower
+    to gather and reduce on CPU); r2: (N, K) |r_ij|^2, m^2 (a large finite value where invalid);
+    w_nd, w_lap: (N, K) kernel weights at re_nd and re_lap (0 where invalid)."""
 
     j: jnp.ndarray
     valid: jnp.ndarray
-    rij: jnp.ndarray
+    rij: tuple
     r2: jnp.ndarray
     w_nd: jnp.ndarray
     w_lap: jnp.ndarray
@@ -42,13 +44,35 @@ def pairs(pos, idx, re_nd, re_lap) -> Pairs:
     """Pair geometry of positions pos (N, D), m, over the neighbour table idx (N, K); radii in m."""
     n = pos.shape[0]
     valid = idx < n
-    rij = gather(pos, idx) - pos[:, None, :]
-    r2 = jnp.sum(rij * rij, axis=-1)
+    rij = tuple(gather(pos[:, d], idx) - pos[:, d, None] for d in range(pos.shape[1]))
+    r2 = rij[0] * rij[0]
+    for c in rij[1:]:
+        r2 = r2 + c * c
     r2 = jnp.where(valid, r2, jnp.asarray(1.0, pos.dtype) * (re_lap * 10) ** 2)
     r = jnp.sqrt(r2)
     w_nd = jnp.where(valid, weight(r, re_nd), 0.0).astype(pos.dtype)
     w_lap = jnp.where(valid, weight(r, re_lap), 0.0).astype(pos.dtype)
     return Pairs(idx, valid, rij, r2, w_nd, w_lap)
+
+
+def head(pr: Pairs, k: int) -> Pairs:
+    """The first k slots of every row of pr (the short section of a split neighbour list,
+    :func:`mpsjax.neighbors.short`): the same geometry, not recomputed."""
+    return Pairs(pr.j[:, :k], pr.valid[:, :k], tuple(c[:, :k] for c in pr.rij), pr.r2[:, :k], pr.w_nd[:, :k],
+                 pr.w_lap[:, :k])
+
+
+def dot_rij(pr: Pairs, v):
+    """(N, K) sum_d v_d r_ij,d for a tuple v of D arrays (N, K)."""
+    out = v[0] * pr.rij[0]
+    for a, c in zip(v[1:], pr.rij[1:]):
+        out = out + a * c
+    return out
+
+
+def sum_rij(pr: Pairs, coef):
+    """(N, D) sum_j coef_ij r_ij for coef (N, K)."""
+    return jnp.stack([jnp.sum(coef * c, axis=1) for c in pr.rij], axis=1)
 
 
 def number_density(pr: Pairs, mask_j=None):
@@ -60,13 +84,13 @@ def number_density(pr: Pairs, mask_j=None):
 def surface_vector(pr: Pairs, dim: int, n0: float):
     """F_i = (D / n0) sum_j (r_i - r_j) / r_ij W(r_ij, re_nd). (N, D), unitless."""
     inv_r = 1.0 / jnp.sqrt(pr.r2)
-    return -(dim / n0) * jnp.sum(pr.rij * (pr.w_nd * inv_r)[..., None], axis=1)
+    return -(dim / n0) * sum_rij(pr, pr.w_nd * inv_r)
 
 
 def divergence(pr: Pairs, u, dim: int, n0: float):
     """<div u>_i = (D / n0) sum_j (u_j - u_i) . r_ij / r_ij^2 W. u: (N, D), m/s. Returns (N,), 1/s."""
-    du = gather(u, pr.j) - u[:, None, :]
-    return (dim / n0) * jnp.sum(jnp.sum(du * pr.rij, -1) / pr.r2 * pr.w_nd, axis=1)
+    du = tuple(gather(u[:, d], pr.j) - u[:, d, None] for d in range(u.shape[1]))
+    return (dim / n0) * jnp.sum(dot_rij(pr, du) / pr.r2 * pr.w_nd, axis=1)
 
 
 def laplacian(pr: Pairs, phi, coef: float, mask_j=None):
@@ -75,10 +99,10 @@ def laplacian(pr: Pairs, phi, coef: float, mask_j=None):
     phi: (N,) or (N, D); mask_j: (N, K) which neighbours take part (default all).
     """
     w = pr.w_lap if mask_j is None else pr.w_lap * mask_j
-    d = gather(phi, pr.j) - phi[:, None, ...]
     if phi.ndim == 2:
-        w = w[..., None]
-    return coef * jnp.sum(w * d, axis=1)
+        return coef * jnp.stack([jnp.sum(w * (gather(phi[:, d], pr.j) - phi[:, d, None]), axis=1)
+                                 for d in range(phi.shape[1])], axis=1)
+    return coef * jnp.sum(w * (gather(phi, pr.j) - phi[:, None]), axis=1)
 
 
 def correction_matrix(pr: Pairs, mask_j, dim: int, n0: float, det_min: float):
@@ -88,8 +112,8 @@ def correction_matrix(pr: Pairs, mask_j, dim: int, n0: float, det_min: float):
     Where det(D M_i) <= det_min (a particle with too few or collinear neighbours) it falls back to
     D * I, the uncorrected operator. Returns (N, D, D), unitless.
     """
-    w = (pr.w_nd * mask_j / pr.r2)[..., None, None]
-    m = jnp.sum(w * pr.rij[..., :, None] * pr.rij[..., None, :], axis=1) / n0
+    w = pr.w_nd * mask_j / pr.r2
+    m = jnp.stack([jnp.stack([jnp.sum(w * a * b, axis=1) for b in pr.rij], -1) for a in pr.rij], -2) / n0
     eye = jnp.eye(dim, dtype=m.dtype)
     det = jnp.linalg.det(dim * m)
     ok = det > det_min
@@ -122,7 +146,7 @@ def pressure_gradient(pr: Pairs, p, mask_j, dim: int, n0: float, form: str, cmat
         raise ValueError(f"unknown gradient form {form!r}")
     if push_only_j is not None:  # these neighbours only push i away: pair term clipped at 0
         pair = jnp.where(push_only_j, jnp.maximum(pair, 0.0), pair)
-    v = jnp.sum((pair * pr.w_nd * mask_j / pr.r2)[..., None] * pr.rij, axis=1)
+    v = sum_rij(pr, pair * pr.w_nd * mask_j / pr.r2)
     if cmat is None:
         return (dim / n0) * v
     return jnp.einsum("nab,nb->na", cmat, v) / n0

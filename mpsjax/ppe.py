@@ -67,6 +67,17 @@ def matvec_of(j, unknown, off, diag) -> Callable:
     return matvec
 
 
+def restrict(rows, j, unknown, off, diag):
+    """The system of :func:`operator_weights` on a subset of its rows: rows (R,) int32, the
+    particles that may be unknowns (every other row is an identity row with b = 0, P = 0, and no
+    unknown row couples to it).  Returns (j_r (R, K) neighbour indices into the R rows, the sentinel
+    R for neighbours outside them; unknown (R,); off (R, K); diag (R,)): the same matrix on R
+    instead of N unknowns, so that CG loops over the fluid and wall particles only."""
+    n, r = unknown.shape[0], rows.shape[0]
+    to_row = jnp.full((n + 1,), r, jnp.int32).at[rows].set(jnp.arange(r, dtype=jnp.int32))
+    return to_row[j[rows]], unknown[rows], off[rows], diag[rows]
+
+
 def make_operator(pr: Pairs, unknown, solid_or_fluid_j, coef: float, diag_extra, empty_zero=None, n0_lap: float = 0.0):
     """The matvec x -> A x and its diagonal (arguments as :func:`operator_weights`).
     Returns (matvec, diag (N,))."""

@@ -162,14 +162,15 @@ def split(cfg: Config, sc: scene_mod.Scene | None = None, spec: neighbors.Neighb
     if spec is None:
         lo, hi = grid_bounds(cfg, sc)
         spec = neighbors.allocate(sc.pos, active, (cfg.solver.re_lap + cfg.solver.neighbor_skin) * cfg.l0, lo, hi,
-                                  short_cutoff=cfg.solver.re_nd * cfg.l0)
+                                  short_cutoff=cfg.solver.re_nd * cfg.l0, skin=cfg.solver.neighbor_skin * cfg.l0)
     st = static_of(cfg, sc, spec)
     params = params_of(cfg)
     q = probes.sampling_points(cfg, sc.extent)
     consts = Consts(jnp.asarray(sc.kind), jnp.asarray(sc.body), jnp.asarray(sc.pos, dt),
                     jnp.asarray(q, dt), jnp.asarray([g.x for g in cfg.gauges], dt),
                     jnp.asarray(sc.kind_base), jnp.asarray(sc.plate), jnp.asarray(sc.plate_u, dt),
-                    jnp.asarray(sc.plate_dz, dt), jnp.asarray(scene_mod.face_areas(sc, cfg.l0), dt))
+                    jnp.asarray(sc.plate_dz, dt), jnp.asarray(scene_mod.face_areas(sc, cfg.l0), dt),
+                    jnp.asarray(np.flatnonzero(np.isin(sc.kind_base, (scene_mod.FLUID, scene_mod.WALL))), jnp.int32))
     return st, params, consts, sc
 
 
@@ -214,13 +215,14 @@ def step_counts(cfg: Config) -> tuple[int, int, int, int]:
     return n_total, settle, m, m * math.ceil(chunk_len / m)
 
 
-def make_chunk(st: Static, length: int, remat: bool = False):
+def make_chunk(st: Static, length: int, remat: bool = False, axis_name=None):
     """``chunk(state, params, consts, n_total) -> (state, Observables stacked (length, ...))``: a
     ``lax.scan`` of ``length`` steps; steps numbered n_total and beyond are skipped (state unchanged,
     their observables are not to be read).  Pure; jit it (``compiled_chunk`` does, with caching).
     remat: wrap each step in ``jax.checkpoint`` (reverse mode keeps one state per step, not the
-    step's intermediates; :mod:`mpsjax.gradients`)."""
-    step = make_step(st)
+    step's intermediates; :mod:`mpsjax.gradients`).  axis_name: the name of the ``jax.vmap`` axis
+    the chunk will run under, if any (:func:`mpsjax.step.make_step`)."""
+    step = make_step(st, axis_name)
     if remat:
         step = jax.checkpoint(step)
 
@@ -333,11 +335,12 @@ def build(cfg: Config, spec: neighbors.NeighborSpec | None = None) -> Problem:
     return Problem(cfg, st, params, consts, sc)
 
 
-def grow(st: Static, nbr_max, cell_max, short_max) -> Static:
+def grow(st: Static, nbr_max, cell_max, short_max, far_max=None) -> Static:
     """Static with a neighbour spec large enough for the observed largest neighbour count, cell
-    occupancy and short-list count (any shape; their maxima): where an overflow is handled."""
+    occupancy, short-section and far-section counts (any shape; their maxima): where an overflow
+    is handled."""
     spec = neighbors.grow(st.spec, neighbors.NeighborList(None, np.asarray(nbr_max), np.asarray(cell_max), None),
-                          short_max=np.asarray(short_max))
+                          short_max=np.asarray(short_max), far_max=None if far_max is None else np.asarray(far_max))
     return st._replace(spec=spec)
 
 

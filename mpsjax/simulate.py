@@ -34,6 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
+from jax.sharding import PartitionSpec as P
 
 from . import checkpoint as ckpt, devices as dev, health, neighbors, outputs, records, scene as scene_mod
 from .config import Config, ConfigError, to_toml
@@ -92,17 +93,26 @@ def snapshot_steps(cfg: Config, n_total: int, m: int) -> list[int]:
 
 
 # ----------------------------------------------------------------------------- compiled functions
+MEMBERS = "members"  # the name of the member axis of a batch
+B, BT = P(dev.AXIS), P(None, dev.AXIS)  # members split over the mesh (tangents: their axis 1)
+
+
 def _float_part(s: State):
     return (s.pos, s.vel, s.p, s.t)
 
 
 @functools.lru_cache(maxsize=16)
-def _batched(st: Static, length: int, n_tan: int, single: bool):
+def _batched(st: Static, length: int, n_tan: int, single: bool, mesh=None):
     """jit'ed functions over a member axis M: init, chunk, neighbour rebuild, initial tangent,
     kinds.  single (M = 1, no tangents): the chunk is the unbatched one, the member axis only
     squeezed and restored, so a run is bitwise today's unbatched run at its speed.  n_tan > 0:
-    the chunk also pushes n_tan tangent directions of (state floats, params) through (jvp)."""
+    the chunk also pushes n_tan tangent directions of (state floats, params) through (jvp).
+    mesh: with several devices the chunk runs under ``jax.shard_map``: each device steps its own
+    members as its own computation, with no cross-device step (CG's loop and the neighbour
+    rebuild test are per device), so that devices on one host run at once."""
     chunk = make_chunk(st, length)
+    # members rebuild their neighbour lists together (a batched lax.cond would run both branches)
+    chunk_m = make_chunk(st, length, axis_name=MEMBERS)
 
     def init(params, consts, t0):
         return init_state(st, consts, params, t0)
@@ -114,7 +124,7 @@ def _batched(st: Static, length: int, n_tan: int, single: bool):
     def chunk_tan(state, params, consts, stop, d_fl, d_par):
         def fun(fl, par):
             s_in = state._replace(pos=fl[0], vel=fl[1], p=fl[2], t=fl[3])
-            s_out, obs = chunk(s_in, par, consts, stop)
+            s_out, obs = chunk_m(s_in, par, consts, stop)
             return (_float_part(s_out), (obs.probes, obs.wall_force)), (s_out, obs)
 
         def one(dfl, dpar):
@@ -134,10 +144,16 @@ def _batched(st: Static, length: int, n_tan: int, single: bool):
         sq = lambda tree: jax.tree.map(lambda a: a[0], tree)
         ex = lambda tree: jax.tree.map(lambda a: a[None], tree)
         v_chunk = jax.jit(lambda s, p, c, n: ex(chunk(sq(s), sq(p), c, n[0])))
-    elif n_tan == 0:
-        v_chunk = jax.jit(jax.vmap(chunk, in_axes=(0, 0, None, 0)))
     else:
-        v_chunk = jax.jit(jax.vmap(chunk_tan, in_axes=(0, 0, None, 0, 1, 1), out_axes=(0, 0, 1)))
+        if n_tan == 0:
+            f = jax.vmap(chunk_m, in_axes=(0, 0, None, 0), axis_name=MEMBERS)
+            specs = (B, B, P(), B), B
+        else:
+            f = jax.vmap(chunk_tan, in_axes=(0, 0, None, 0, 1, 1), out_axes=(0, 0, 1), axis_name=MEMBERS)
+            specs = (B, B, P(), B, BT, BT), (B, B, BT)
+        if mesh is not None and mesh.size > 1:
+            f = jax.shard_map(f, mesh=mesh, in_specs=specs[0], out_specs=specs[1], check_vma=False)
+        v_chunk = jax.jit(f)
     v_init = jax.jit(jax.vmap(init, in_axes=(0, None, None)))
     v_rebuild = jax.jit(jax.vmap(rebuild, in_axes=(0, 0, None)))
     v_init_tan = jax.jit(jax.vmap(init_tangent, in_axes=(0, 1, None, None), out_axes=1))
@@ -279,7 +295,7 @@ def _run_batch(cfg: Config, params_b: Params, out: str | None, clock: CompileClo
 
     compile_before = meta["timings"]["compile_s"] if meta is not None else 0.0
     t_, c_ = time.perf_counter(), clock.total
-    v_init, v_chunk, v_rebuild, v_init_tan, v_kinds = _batched(st, L, n_tan, single)
+    v_init, v_chunk, v_rebuild, v_init_tan, v_kinds = _batched(st, L, n_tan, single, mesh)
     t0 = jnp.asarray(-settle * dt, consts.rest.dtype)
     kinds = np.asarray(dev.get(v_kinds(params_b, consts)))  # (Mp, N): the plates placed per member
     if meta is not None:
@@ -386,8 +402,9 @@ def _run_batch(cfg: Config, params_b: Params, out: str | None, clock: CompileClo
             over = np.asarray(obs.overflow).any(axis=1) & alive
             if over.any():  # re-allocate with more room for all members and redo the chunk
                 live = alive[:, None]
-                st = grow(st, np.where(live, obs.nbr_max, 0), np.where(live, obs.cell_max, 0), np.where(live, obs.short_max, 0))
-                v_init, v_chunk, v_rebuild, v_init_tan, _ = _batched(st, L, n_tan, single)
+                st = grow(st, np.where(live, obs.nbr_max, 0), np.where(live, obs.cell_max, 0), np.where(live, obs.short_max, 0),
+                          np.where(live, obs.far_max, 0))
+                v_init, v_chunk, v_rebuild, v_init_tan, _ = _batched(st, L, n_tan, single, mesh)
                 state = v_rebuild(state, params, consts)
                 stats["realloc"] += 1
                 note(f"neighbour list overflow: re-allocated (capacity {st.spec.capacity}, cell capacity {st.spec.cell_capacity})")
@@ -567,7 +584,7 @@ class Rollout(NamedTuple):
     cg_iters (S,); failed: () bool, any step (relaxed start included) failed a check;
     first_failed: () int, the first failing run step (1-based) or -1; overflow: () bool, a
     neighbour list overflowed (the result is not to be trusted: :func:`mpsjax.problem.grow` the
-    static and call again); nbr_max, cell_max, short_max: () int, the sizes to grow to."""
+    static and call again); nbr_max, cell_max, short_max, far_max: () int, the sizes to grow to."""
 
     probes: jnp.ndarray
     wall_force: jnp.ndarray
@@ -581,6 +598,7 @@ class Rollout(NamedTuple):
     nbr_max: jnp.ndarray
     cell_max: jnp.ndarray
     short_max: jnp.ndarray
+    far_max: jnp.ndarray
 
 
 def rollout(problem: Problem, params: Params, *, remat: str = "both") -> Rollout:
@@ -607,11 +625,11 @@ def rollout(problem: Problem, params: Params, *, remat: str = "both") -> Rollout
     flat = lambda a, k: a.reshape((a.shape[0] * a.shape[1],) + a.shape[2:])[:k]  # (chunks, L, ...) -> (S, ...)
     state = init_state(st, consts, params, -settle * cfg.solver.dt)
     bad_s = over_s = jnp.asarray(False)
-    nmax = cmax = smax = jnp.int32(0)
+    nmax = cmax = smax = fmax = jnp.int32(0)
     if settle:
         state, o = phase(state, settle_params(cfg, params), math.ceil(settle / L), settle)
         bad_s, over_s = jnp.any(flat(failed(o), settle)), jnp.any(o.overflow)
-        nmax, cmax, smax = jnp.max(o.nbr_max), jnp.max(o.cell_max), jnp.max(o.short_max)
+        nmax, cmax, smax, fmax = jnp.max(o.nbr_max), jnp.max(o.cell_max), jnp.max(o.short_max), jnp.max(o.far_max)
         state = state._replace(t=jnp.zeros_like(state.t), step=jnp.int32(0))
     state, o = phase(state, params, math.ceil(n_total / L), n_total)
     bad = flat(failed(o), n_total)
@@ -619,4 +637,4 @@ def rollout(problem: Problem, params: Params, *, remat: str = "both") -> Rollout
                    flat(o.max_speed, n_total), flat(o.cg_iters, n_total), bad_s | jnp.any(bad),
                    jnp.where(jnp.any(bad), jnp.argmax(bad) + 1, -1), over_s | jnp.any(flat(o.overflow, n_total)),
                    jnp.maximum(nmax, jnp.max(o.nbr_max)), jnp.maximum(cmax, jnp.max(o.cell_max)),
-                   jnp.maximum(smax, jnp.max(o.short_max)))
+                   jnp.maximum(smax, jnp.max(o.short_max)), jnp.maximum(fmax, jnp.max(o.far_max)))

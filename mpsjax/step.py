@@ -88,7 +88,9 @@ class Consts(NamedTuple):
     Params.baffles, see :func:`resolve`); probe_q: (P, D) probe sampling points (tank frame), m;
     gauge_x: (G,) gauge positions, m; kind_base, plate, plate_u, plate_dz: (N,) the scene's
     fields of those names (:class:`mpsjax.scene.Scene`); face_area: (F, N) area (m^2; m per unit
-    width in 2-D) that each first-layer wall particle stands for on the faces x = 0 and x = L."""
+    width in 2-D) that each first-layer wall particle stands for on the faces x = 0 and x = L; rows:
+    (R,) int32 the particles that may be unknowns of the pressure equation (fluid sites and wall
+    particles; dummies never are), the rows CG works on (:func:`mpsjax.ppe.restrict`)."""
 
     kind: jnp.ndarray
     body: jnp.ndarray
@@ -100,6 +102,7 @@ class Consts(NamedTuple):
     plate_u: jnp.ndarray
     plate_dz: jnp.ndarray
     face_area: jnp.ndarray
+    rows: jnp.ndarray
 
 
 class State(NamedTuple):
@@ -118,8 +121,10 @@ class Observables(NamedTuple):
     """Per-step records: probes (P,) Pa; gauges (G,) m; front_x m; wall_force (2,) pressure force
     on the faces x = 0 and x = L (outward positive; N per m of width in 2-D, N in 3-D); max_speed m/s; cfl; cg_iters;
     cg_residual; n_surface; failure flags nan, escaped (count), overflow, cg_fail, cfl_fail, speed_fail; and
-    nbr_max, cell_max, short_max: the largest neighbour count, cell occupancy and short-list count
-    (to re-size on overflow);
+    nbr_max, cell_max, short_max: the largest neighbour count, cell occupancy and short-section count
+    (to re-size on overflow); rebuilt: whether the neighbour list was rebuilt this step (with a
+    skin it is kept while no particle has moved half the skin); far_max: the largest neighbour count
+    outside the list's short section (mpsjax.neighbors.NeighborSpec);
     bad_index, bad_pos: the first particle beyond a wall or with a non-finite position, else -1."""
 
     probes: jnp.ndarray
@@ -142,6 +147,8 @@ class Observables(NamedTuple):
     short_max: jnp.ndarray
     bad_index: jnp.ndarray
     bad_pos: jnp.ndarray
+    rebuilt: jnp.ndarray
+    far_max: jnp.ndarray
 
 
 def gravity_vector(dim: int, g, dtype):
@@ -154,12 +161,11 @@ def collide(pr: ops.Pairs, u, r, fluid, solid_j, dist_min: float, restitution: f
     approaching exchange normal momentum with restitution e.  Fluid pairs have equal mass (each
     takes half the impulse); solids are infinitely heavy.  u, r: (N, D). Returns (u, r)."""
     dist = jnp.sqrt(pr.r2)
-    nhat = pr.rij / dist[..., None]
-    rel = ops.gather(u, pr.j) - u[:, None, :]
-    vn = -jnp.sum(rel * nhat, axis=-1)  # > 0: approaching
+    rel = tuple(ops.gather(u[:, d], pr.j) - u[:, d, None] for d in range(u.shape[1]))
+    vn = -ops.dot_rij(pr, rel) / dist  # > 0: approaching
     close = pr.valid & (dist < dist_min) & (vn > 0) & fluid[:, None]
     share = jnp.where(solid_j, 1.0, 0.5)
-    du = -jnp.sum(((1.0 + restitution) * share * vn * close)[..., None] * nhat, axis=1)
+    du = -ops.sum_rij(pr, (1.0 + restitution) * share * vn * close / dist)
     return u + du, r + dt * du
 
 
@@ -168,7 +174,7 @@ def shift(pr: ops.Pairs, fvec, surface, fluid, coef: float, max_shift: float, l0
     neighbours, solids included), moving fluid particles down the concentration gradient without
     changing their velocity.  Free-surface particles move only tangentially (normal from F).
     Each shift is capped at max_shift (m). Returns (N, D) displacements, m."""
-    gc = (dim / n0) * jnp.sum((pr.w_nd / pr.r2)[..., None] * pr.rij, axis=1)
+    gc = (dim / n0) * ops.sum_rij(pr, pr.w_nd / pr.r2)
     dr = -coef * l0**2 * gc
     nrm = fvec / jnp.maximum(ops.norm(fvec, axis=1, keepdims=True), 1e-30)
     dr = jnp.where(surface[:, None], dr - jnp.sum(dr * nrm, 1, keepdims=True) * nrm, dr)
@@ -201,8 +207,10 @@ def resolve(consts: Consts, params: Params, st: Static) -> Consts:
     return consts._replace(kind=kind, rest=rest)
 
 
-def make_step(st: Static):
-    """Build the pure step function for static configuration ``st``."""
+def make_step(st: Static, axis_name=None):
+    """Build the pure step function for static configuration ``st``.  axis_name: the name of the
+    ``jax.vmap`` axis the step runs under, if any (members then rebuild their neighbour lists
+    together, :func:`mpsjax.neighbors.update`)."""
     ref = st.ref
     D = st.dim
 
@@ -217,116 +225,130 @@ def make_step(st: Static):
         g = gravity_vector(D, params.gravity, state.pos.dtype)
         mp = params.motion if st.moving else None
 
-        # 1. explicit part (viscosity, gravity) at r^n, with last step's neighbour table
-        pr0 = ops.pairs(state.pos, state.nbr.idx, st.re_nd, st.re_lap)
-        lap_u = ops.laplacian(pr0, state.vel, ref.lap_coef)
-        u_star = jnp.where(fluid[:, None], state.vel + dt * (nu * lap_u + g), state.vel)
-        r_star = jnp.where(fluid[:, None], state.pos + dt * u_star, state.pos)
+        with jax.named_scope("explicit"):
+            # 1. explicit part (viscosity, gravity) at r^n, with last step's neighbour table
+            pr0 = ops.pairs(state.pos, state.nbr.idx, st.re_nd, st.re_lap)
+            lap_u = ops.laplacian(pr0, state.vel, ref.lap_coef)
+            u_star = jnp.where(fluid[:, None], state.vel + dt * (nu * lap_u + g), state.vel)
+            r_star = jnp.where(fluid[:, None], state.pos + dt * u_star, state.pos)
 
-        # 2. solids follow their prescribed motion at t + dt
-        t1 = state.t + dt
-        s_pos, s_vel = motion.solid_state(consts.rest, t1, mp)
-        r_star = jnp.where(solid[:, None], s_pos, r_star)
-        u_star = jnp.where(solid[:, None], s_vel, u_star)
+        with jax.named_scope("solids"):
+            # 2. solids follow their prescribed motion at t + dt
+            t1 = state.t + dt
+            s_pos, s_vel = motion.solid_state(consts.rest, t1, mp)
+            r_star = jnp.where(solid[:, None], s_pos, r_star)
+            u_star = jnp.where(solid[:, None], s_vel, u_star)
 
-        # 3. neighbours, collisions, number density, surface, divergence at r*
-        nbr = neighbors.build(st.spec, r_star, active)
-        pr = ops.pairs(r_star, nbr.idx, st.re_nd, st.re_lap)
-        kind_j = ops.gather(kind, nbr.idx)  # sentinel reads 0 but its weights are 0
-        fluid_j, wall_j = (kind_j == FLUID) & pr.valid, (kind_j == WALL) & pr.valid
-        if st.collision and st.collision_stage in ("explicit", "both"):
-            solid_j = ((kind_j == WALL) | (kind_j == DUMMY)) & pr.valid
-            u_star, r_star = collide(pr, u_star, r_star, fluid, solid_j, st.collision_distance, st.restitution, dt)
+        with jax.named_scope("neighbours"):
+            # 3. neighbours, collisions, number density, surface, divergence at r*
+            nbr, rebuilt = neighbors.update(st.spec, state.nbr, r_star, active, axis_name)
             pr = ops.pairs(r_star, nbr.idx, st.re_nd, st.re_lap)
-        # the re_nd operators (number density, surface, divergence, gradient, collision,
-        # shifting) read the short list: their weights vanish beyond re_nd
-        if st.spec.short_capacity:
-            s_idx, s_count = neighbors.shorten(st.spec, nbr.idx, pr.r2)
-            prs = ops.pairs(r_star, s_idx, st.re_nd, st.re_nd)
-            kind_s = ops.gather(kind, s_idx)
-            fluid_s, wall_s = (kind_s == FLUID) & prs.valid, (kind_s == WALL) & prs.valid
-            solid_s = ((kind_s == WALL) | (kind_s == DUMMY)) & prs.valid
-            short_max = jnp.max(s_count)
-            short_over = short_max > st.spec.short_capacity
-        else:
-            prs, fluid_s, wall_s = pr, fluid_j, wall_j
-            solid_s = ((kind_j == WALL) | (kind_j == DUMMY)) & pr.valid
-            short_max, short_over = jnp.int32(0), jnp.asarray(False)
-        n_star = ops.number_density(prs)
-        fvec = ops.surface_vector(prs, D, ref.n0_nd)
-        surface = free_surface(fvec, n_star, fluid, wall, st)
-        unknown = (fluid | wall) & ~surface
-        div = ops.divergence(prs, u_star, D, ref.n0_nd)
+            kind_j = ops.gather(kind, nbr.idx)  # sentinel reads 0 but its weights are 0
+            fluid_j, wall_j = (kind_j == FLUID) & pr.valid, (kind_j == WALL) & pr.valid
+            solid_j = ((kind_j == WALL) | (kind_j == DUMMY)) & pr.valid
+            if st.collision and st.collision_stage in ("explicit", "both"):
+                u_star, r_star = collide(pr, u_star, r_star, fluid, solid_j, st.collision_distance, st.restitution, dt)
+                pr = ops.pairs(r_star, nbr.idx, st.re_nd, st.re_lap)
+            # the re_nd operators (number density, surface, divergence, gradient, collision,
+            # shifting) read the list's short section: their weights vanish beyond re_nd
+            ks = st.spec.short_capacity
+            if ks:
+                prs = ops.head(pr, ks)
+                fluid_s, wall_s, solid_s = fluid_j[:, :ks], wall_j[:, :ks], solid_j[:, :ks]
+            else:
+                prs, fluid_s, wall_s, solid_s = pr, fluid_j, wall_j, solid_j
+            short_max = jnp.max(nbr.near)
+            far_max = jnp.max(nbr.count - nbr.near)
 
-        # 4. pressure equation, mixed source term
-        gamma = params.gamma
-        dn = n_star - ref.n0_nd
-        if st.density_source == "compression":
-            dn = jnp.maximum(dn, 0.0)
-        elif st.density_source == "interior":
-            near_surface = jnp.any(ops.gather(surface, prs.j) & (prs.w_nd > 0), axis=1) | surface
-            dn = jnp.where(near_surface, jnp.maximum(dn, 0.0), dn)
-        src = (1.0 - gamma) * rho / dt * div - gamma * rho / dt**2 * dn / ref.n0_nd
-        b = jnp.where(unknown, -src, 0.0)
-        fw_j = (fluid_j | wall_j).astype(state.pos.dtype)
-        empty_zero = fluid if st.laplacian_empty == "zero" else None
-        off, diag = ppe.operator_weights(pr, unknown, fw_j, ref.lap_coef, rho * params.compressibility / dt**2,
-                                         empty_zero, ref.n0_lap)
-        matvec = ppe.matvec_of(pr.j, unknown, off, diag)
-        x0 = jnp.where(unknown, state.p, 0.0) if st.cg_warm_start else jnp.zeros_like(state.p)
-        if st.cg_preconditioner == "multigrid":
-            hier = multigrid.build(st.spec, r_star, pr, unknown, diag, off)
-            dims = multigrid.grid_dims(st.spec.n_cells)
-            prec = lambda r: multigrid.apply(hier, r, dims)  # noqa: E731
-        else:
-            prec = diag if st.cg_preconditioner == "jacobi" else jnp.ones_like(diag)
-        p, info = ppe.solve(matvec, b, x0, prec, st.cg_tol, st.cg_max_iter)
-        p = jnp.where(unknown, p, 0.0)
-        if st.clamp_negative:
-            p = jnp.maximum(p, 0.0)
+        with jax.named_scope("surface"):
+            n_star = ops.number_density(prs)
+            fvec = ops.surface_vector(prs, D, ref.n0_nd)
+            surface = free_surface(fvec, n_star, fluid, wall, st)
+            unknown = (fluid | wall) & ~surface
+            div = ops.divergence(prs, u_star, D, ref.n0_nd)
 
-        # 5. pressure gradient and implicit correction
-        if st.wall_pressure == "excluded":
-            gmask = fluid_s
-            p_g = p
-        else:
-            gmask = fluid_s | wall_s
-            p_g = jnp.where(wall & (st.wall_pressure == "zero"), 0.0, p)
-        gmask = gmask.astype(state.pos.dtype)
-        cmat = None
-        if st.gradient_correction:
-            cmat = ops.correction_matrix(prs, gmask, D, ref.n0_nd, 0.05 if D == 2 else 0.01)
-        push_only = wall_s if st.wall_pressure == "repulsive" else None
-        grad = ops.pressure_gradient(prs, p_g, gmask, D, ref.n0_nd, st.gradient, cmat, push_only)
-        u_new = jnp.where(fluid[:, None], u_star - dt / rho * grad, u_star)
-        r_new = jnp.where(fluid[:, None], r_star + dt * (u_new - u_star), r_star)
-        if st.collision and st.collision_stage in ("final", "both"):
-            pr_new = ops.pairs(r_new, prs.j, st.re_nd, st.re_nd)
-            u_new, r_new = collide(pr_new, u_new, r_new, fluid, solid_s, st.collision_distance, st.restitution, dt)
-        u_new = jnp.where(fluid[:, None], (1.0 - params.damping) * u_new, u_new)
-        if st.shifting > 0:
-            r_new = r_new + shift(prs, fvec, surface, fluid, st.shifting, st.shifting_max, st.l0, D, ref.n0_nd)
+        with jax.named_scope("pressure_equation"):
+            # 4. pressure equation, mixed source term
+            gamma = params.gamma
+            dn = n_star - ref.n0_nd
+            if st.density_source == "compression":
+                dn = jnp.maximum(dn, 0.0)
+            elif st.density_source == "interior":
+                near_surface = jnp.any(ops.gather(surface, prs.j) & (prs.w_nd > 0), axis=1) | surface
+                dn = jnp.where(near_surface, jnp.maximum(dn, 0.0), dn)
+            src = (1.0 - gamma) * rho / dt * div - gamma * rho / dt**2 * dn / ref.n0_nd
+            b = jnp.where(unknown, -src, 0.0)
+            fw_j = (fluid_j | wall_j).astype(state.pos.dtype)
+            empty_zero = fluid if st.laplacian_empty == "zero" else None
+            off, diag = ppe.operator_weights(pr, unknown, fw_j, ref.lap_coef, rho * params.compressibility / dt**2,
+                                             empty_zero, ref.n0_lap)
+            x0 = jnp.where(unknown, state.p, 0.0) if st.cg_warm_start else jnp.zeros_like(state.p)
+            if st.cg_preconditioner == "multigrid":
+                matvec = ppe.matvec_of(pr.j, unknown, off, diag)
+                hier = multigrid.build(st.spec, r_star, pr, unknown, diag, off)
+                dims = multigrid.grid_dims(st.spec.n_cells)
+                prec = lambda r: multigrid.apply(hier, r, dims)  # noqa: E731
+                rows = None
+            else:  # CG over the rows that may be unknown only
+                rows = consts.rows
+                j_r, unk_r, off_r, diag_r = ppe.restrict(rows, pr.j, unknown, off, diag)
+                matvec = ppe.matvec_of(j_r, unk_r, off_r, diag_r)
+                b, x0 = b[rows], x0[rows]
+                prec = diag_r if st.cg_preconditioner == "jacobi" else jnp.ones_like(diag_r)
 
-        # observables and checks
-        speed = jnp.where(fluid, ops.norm(u_new, axis=1), 0.0)
-        max_speed = jnp.max(speed)
-        cfl = max_speed * dt / st.l0
-        rt = motion.to_tank_frame(r_new, t1, mp)
-        obs_p = probes.probe_pressures(rt, p, consts, st, fluid, wall & unknown)
-        gauges = probes.gauge_levels(rt, consts, st, fluid)
-        front = probes.front_position(rt, fluid)
-        out = probes.outside_tank(rt, st) & fluid
-        escaped = jnp.sum(out).astype(jnp.int32)
-        finite_r = jnp.all(jnp.isfinite(r_new), axis=1)
-        bad = out | ~finite_r
-        bad_index = jnp.where(jnp.any(bad), jnp.argmax(bad), -1).astype(jnp.int32)
-        nan = ~(jnp.all(finite_r) & jnp.all(jnp.isfinite(p)))
-        cg_fail = (info.iterations >= st.cg_max_iter) & (info.residual > st.cg_tol)
-        wall_force = consts.face_area @ p
-        obs = Observables(obs_p, gauges, front, wall_force, max_speed, cfl, info.iterations, info.residual,
-                          jnp.sum(surface & fluid).astype(jnp.int32), nan, escaped, nbr.overflow | short_over, cg_fail,
-                          cfl > st.cfl_max, max_speed > st.speed_max, jnp.max(nbr.count), nbr.max_cell, short_max, bad_index,
-                          r_new[jnp.maximum(bad_index, 0)])
+        with jax.named_scope("pressure_solve"):
+            p, info = ppe.solve(matvec, b, x0, prec, st.cg_tol, st.cg_max_iter)
+            if rows is not None:
+                p = jnp.zeros_like(state.p).at[rows].set(p)
+            p = jnp.where(unknown, p, 0.0)
+            if st.clamp_negative:
+                p = jnp.maximum(p, 0.0)
+
+        with jax.named_scope("correction"):
+            # 5. pressure gradient and implicit correction
+            if st.wall_pressure == "excluded":
+                gmask = fluid_s
+                p_g = p
+            else:
+                gmask = fluid_s | wall_s
+                p_g = jnp.where(wall & (st.wall_pressure == "zero"), 0.0, p)
+            gmask = gmask.astype(state.pos.dtype)
+            cmat = None
+            if st.gradient_correction:
+                cmat = ops.correction_matrix(prs, gmask, D, ref.n0_nd, 0.05 if D == 2 else 0.01)
+            push_only = wall_s if st.wall_pressure == "repulsive" else None
+            grad = ops.pressure_gradient(prs, p_g, gmask, D, ref.n0_nd, st.gradient, cmat, push_only)
+            u_new = jnp.where(fluid[:, None], u_star - dt / rho * grad, u_star)
+            r_new = jnp.where(fluid[:, None], r_star + dt * (u_new - u_star), r_star)
+            if st.collision and st.collision_stage in ("final", "both"):
+                pr_new = ops.pairs(r_new, prs.j, st.re_nd, st.re_nd)
+                u_new, r_new = collide(pr_new, u_new, r_new, fluid, solid_s, st.collision_distance, st.restitution, dt)
+            u_new = jnp.where(fluid[:, None], (1.0 - params.damping) * u_new, u_new)
+            if st.shifting > 0:
+                r_new = r_new + shift(prs, fvec, surface, fluid, st.shifting, st.shifting_max, st.l0, D, ref.n0_nd)
+
+        with jax.named_scope("observables"):
+            # observables and checks
+            speed = jnp.where(fluid, ops.norm(u_new, axis=1), 0.0)
+            max_speed = jnp.max(speed)
+            cfl = max_speed * dt / st.l0
+            rt = motion.to_tank_frame(r_new, t1, mp)
+            obs_p = probes.probe_pressures(rt, p, consts, st, fluid, wall & unknown)
+            gauges = probes.gauge_levels(rt, consts, st, fluid)
+            front = probes.front_position(rt, fluid)
+            out = probes.outside_tank(rt, st) & fluid
+            escaped = jnp.sum(out).astype(jnp.int32)
+            finite_r = jnp.all(jnp.isfinite(r_new), axis=1)
+            bad = out | ~finite_r
+            bad_index = jnp.where(jnp.any(bad), jnp.argmax(bad), -1).astype(jnp.int32)
+            nan = ~(jnp.all(finite_r) & jnp.all(jnp.isfinite(p)))
+            cg_fail = (info.iterations >= st.cg_max_iter) & (info.residual > st.cg_tol)
+            wall_force = consts.face_area @ p
+            obs = Observables(obs_p, gauges, front, wall_force, max_speed, cfl, info.iterations, info.residual,
+                              jnp.sum(surface & fluid).astype(jnp.int32), nan, escaped, nbr.overflow, cg_fail,
+                              cfl > st.cfl_max, max_speed > st.speed_max, jnp.max(nbr.count), nbr.max_cell, short_max, bad_index,
+                              r_new[jnp.maximum(bad_index, 0)], rebuilt, far_max)
+
         new = State(r_new, u_new, p, t1, state.step + 1, nbr)
         return new, obs
 

@@ -22,6 +22,7 @@ def test_bench_tiny(tmp_path, capsys):
     row = dict(zip(bench.FIELDS, lines[1].split(",")))
     assert float(row["s_per_step"]) > 0 and float(row["cg_iters_mean"]) >= 1
     assert 0 <= float(row["share_neighbors"]) <= 1.5 and 0 <= float(row["share_solve"]) <= 1.5
+    assert 0 <= float(row["rebuilds"]) <= 1
 
 
 def test_speed_vs_accuracy_tiny(tmp_path, monkeypatch):

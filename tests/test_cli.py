@@ -1,13 +1,16 @@
 """The command line (mpsjax.cli): every subcommand's bad arguments exit 2 with one line naming the
 option and what is allowed, before JAX starts; --version, python -m mpsjax, bundled configs,
 output folders that already hold a run."""
+import json
 import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from mpsjax import cli
+from scenes import SMALL_TANK
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CASE2 = os.path.join(ROOT, "configs", "study_case2.toml")
@@ -93,3 +96,37 @@ def test_out_folder_that_holds_a_run_is_refused(tmp_path, capsys):
     assert sorted(os.listdir(tmp_path)) == ["notes.txt"]
     code, err = _err(capsys, ["run", CASE2, "--out", str(tmp_path), "--set", "run.end_time=0.5"])
     assert code == 2 and "is not empty" in err  # a folder of other files is refused too
+
+
+def test_cpu_device_count():
+    """One device per core, at most one per member; an explicit count wins."""
+    assert cli.cpu_device_count(0, 4, cores=2) == 2
+    assert cli.cpu_device_count(0, 1, cores=8) == 1
+    assert cli.cpu_device_count(0, 3, cores=8) == 3
+    assert cli.cpu_device_count(3, 1, cores=2) == 3
+
+
+def test_sweep_on_two_cpu_devices_equals_one(tmp_path):
+    """`mpsjax sweep --cpu-devices 2` (members split over two host devices, each running its own
+    computation under shard_map) writes the same member series as `--cpu-devices 1` (vmapped on
+    one device); reference: the one-device sweep, float64, 1e-9 Pa."""
+    import csv
+    import subprocess
+
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(SMALL_TANK + "\n[run]\nend_time = 0.04\nsettle_time = 0.0\noutput_interval = 0.01\n"
+                   "[[probes]]\nname = \"P1\"\nposition = [0.0, 0.06]\n")
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    series = {}
+    for n in (1, 2):
+        out = tmp_path / f"d{n}"
+        r = subprocess.run([sys.executable, "-m", "mpsjax", "sweep", str(cfg), "--param", "fluid.viscosity",
+                            "--values", "1e-6,2e-6,5e-6", "--cpu-devices", str(n), "--no-progress", "--no-plot",
+                            "--out", str(out)], capture_output=True, text=True, env=env, timeout=600)
+        assert r.returncode == 0, r.stderr[-3000:]
+        summ = json.loads((out / "summary.json").read_text())
+        assert len(summ["devices"]) == n
+        series[n] = [[float(row["P1"]) for row in csv.DictReader(open(out / "members" / f"{i:03d}" / "series.csv"))]
+                     for i in range(3)]
+    assert all(len(s) >= 4 for s in series[1])
+    np.testing.assert_allclose(np.asarray(series[2]), np.asarray(series[1]), rtol=0, atol=1e-9)

@@ -38,18 +38,24 @@ def brute_force(x, active, cutoff):
     return [set(np.flatnonzero(row).tolist()) for row in m]
 
 
-def rows_as_sets(nl, n):
-    """Neighbour sets of a (non-batched) list, checking the row layout on the way."""
+def rows_as_sets(nl, n, ks=0):
+    """Neighbour sets of a (non-batched) list, checking the row layout on the way: valid entries
+    first, then the sentinel N, in the whole row or (ks > 0) in each of its two sections."""
     idx, count = np.asarray(nl.idx), np.asarray(nl.count)
     assert idx.dtype == np.int32 and count.dtype == np.int32
     k = idx.shape[1]
     out = []
     for i in range(n):
-        c = min(int(count[i]), k)
-        assert np.all(idx[i, :c] < n), "valid entries must come first"
-        assert np.all(idx[i, c:] == n), "the rest must be the sentinel N"
-        assert len(set(idx[i, :c].tolist())) == c, "no duplicates"
-        out.append(set(idx[i, :c].tolist()))
+        row = set()
+        for sec in ((idx[i, :ks], idx[i, ks:]) if ks else (idx[i],)):
+            c = int(np.sum(sec < n))
+            assert np.all(sec[:c] < n), "valid entries must come first"
+            assert np.all(sec[c:] == n), "the rest must be the sentinel N"
+            row |= set(sec[:c].tolist())
+        assert len(row) == int(np.sum(idx[i] < n)), "no duplicates"
+        if not ks:
+            assert len(row) == min(int(count[i]), k)
+        out.append(row)
     return out
 
 
@@ -184,23 +190,56 @@ def test_small_grid_edges_and_clipping(seed, spread):
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_short_list_matches_brute_force(dim):
-    """shorten() keeps exactly the neighbours closer than short_cutoff (brute force), valid entries
-    first; a short capacity below the true count is reported through the count and grow() sizes it."""
-    from mpsjax.neighbors import shorten
+    """With a short list the first short_capacity slots of each row hold exactly the neighbours
+    closer than short_cutoff (brute force), the others the rest of the cutoff's; a short section
+    below the true count sets overflow and grow() sizes it from short_max."""
+    from mpsjax.neighbors import short
 
     x, active = make_config(dim, seed=10 + dim)
-    short = 0.55 * CUTOFF[dim]
-    spec = allocate(x, active, CUTOFF[dim], BOX[0][dim], BOX[1][dim], short_cutoff=short)
-    assert 0 < spec.short_capacity <= spec.capacity and spec.short_cutoff == short
+    cut_s = 0.55 * CUTOFF[dim]
+    spec = allocate(x, active, CUTOFF[dim], BOX[0][dim], BOX[1][dim], short_cutoff=cut_s)
+    assert 0 < spec.short_capacity < spec.capacity and spec.short_cutoff == cut_s
     xj = jnp.asarray(x)
     nl = build_jit(spec, xj, jnp.asarray(active))
-    r2 = jnp.sum((xj.at[nl.idx].get(mode="fill", fill_value=0) - xj[:, None, :]) ** 2, -1)
-    idx_s, count_s = shorten(spec, nl.idx, r2)
-    ref = brute_force(x, active, short)
-    assert rows_as_sets(NeighborList(idx_s, count_s, None, None), N) == ref
-    assert sum(len(s) for s in ref) > N  # not vacuous
+    assert not bool(nl.overflow)
+    ref_s, ref = brute_force(x, active, cut_s), brute_force(x, active, CUTOFF[dim])
+    assert rows_as_sets(NeighborList(short(spec, nl.idx), nl.near, None, None), N) == ref_s
+    assert rows_as_sets(nl, N, spec.short_capacity) == ref  # both sections together: the whole list
+    np.testing.assert_array_equal(np.asarray(nl.near), [len(s) for s in ref_s])
+    assert sum(len(s) for s in ref_s) > N  # not vacuous
     small = spec._replace(short_capacity=2)
-    _, count2 = shorten(small, nl.idx, r2)
-    assert int(count2.max()) > 2
-    grown = grow(small, NeighborList(None, nl.count, nl.max_cell, None), short_max=count2)
-    assert grown.short_capacity >= int(count2.max())
+    nl2 = build_jit(small, xj, jnp.asarray(active))
+    assert bool(nl2.overflow) and int(nl2.near.max()) > 2
+    grown = grow(small, nl2, short_max=nl2.near, far_max=nl2.count - nl2.near)
+    assert grown.short_capacity >= int(nl2.near.max())
+    assert grown.capacity - grown.short_capacity >= int((nl2.count - nl2.near).max())
+    assert not bool(build_jit(grown, xj, jnp.asarray(active)).overflow)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_skin_list_is_kept_until_half_the_skin(dim):
+    """A list built with a skin s stays valid (every pair closer than cutoff - s found, the short
+    section every pair closer than short_cutoff) while no particle moved s/2, and update() keeps it
+    exactly as long (Verlet 1967; the stale test of mpsjax.neighbors)."""
+    from mpsjax.neighbors import short, stale, update
+
+    x, active = make_config(dim, seed=20 + dim)
+    skin = 0.2 * CUTOFF[dim]
+    cut_s = 0.4 * CUTOFF[dim]
+    spec = allocate(x, active, CUTOFF[dim] + skin, BOX[0][dim], BOX[1][dim], short_cutoff=cut_s, skin=skin)
+    aj = jnp.asarray(active)
+    nl = build_jit(spec, jnp.asarray(x), aj)
+    rng = np.random.default_rng(5)
+    step = rng.normal(size=x.shape)
+    step *= 0.49 * skin / np.linalg.norm(step, axis=1, keepdims=True)  # every particle moves just under s/2
+    y = x + step
+    assert not bool(stale(spec, nl, jnp.asarray(y), aj))
+    kept, rebuilt = jax.jit(lambda p: update(spec, nl, p, aj))(jnp.asarray(y))
+    assert not bool(rebuilt) and np.array_equal(np.asarray(kept.idx), np.asarray(nl.idx))
+    assert all(r <= g for r, g in zip(brute_force(y, active, CUTOFF[dim]), rows_as_sets(kept, N, spec.short_capacity)))
+    assert all(r <= g for r, g in zip(brute_force(y, active, cut_s),
+                                      rows_as_sets(NeighborList(short(spec, kept.idx), kept.near, None, None), N)))
+    z = x.copy()
+    z[np.flatnonzero(active)[0]] += 0.51 * skin  # one particle past s/2: rebuilt there
+    new, rebuilt = jax.jit(lambda p: update(spec, nl, p, aj))(jnp.asarray(z))
+    assert bool(rebuilt) and rows_as_sets(new, N, spec.short_capacity) == brute_force(z, active, CUTOFF[dim] + skin)

@@ -82,3 +82,25 @@ def test_gradient_through_solve_matches_finite_differences():
     assert abs(g - fd) <= 1e-5 * max(abs(fd), 1e-12), (g, fd)
     gj = float(jax.jvp(loss, (0.3,), (1.0,))[1])
     assert abs(gj - fd) <= 1e-5 * abs(fd)
+
+
+def test_restricted_rows_solve_the_same_system():
+    """CG over the rows that may be unknown (ppe.restrict: fluid and wall particles, the dummies
+    left out) gives the full system's solution (reference: the dense solve of the full matrix)."""
+    st, pr, unknown, fw = _system()
+    cfg = config.loads(SMALL)
+    consts = simulate.split(cfg)[2]
+    rows = consts.rows
+    kind = np.asarray(consts.kind)
+    assert set(kind[np.asarray(rows)]) <= {scene.FLUID, scene.WALL}
+    assert np.all(~np.asarray(unknown)[np.setdiff1d(np.arange(kind.size), np.asarray(rows))])  # no unknown left out
+    assert int(rows.shape[0]) < kind.size  # dummies exist: a real restriction
+    off, diag = ppe.operator_weights(pr, unknown, fw, st.ref.lap_coef, 0.0)
+    n = unknown.shape[0]
+    b = jnp.where(unknown, jnp.asarray(np.random.default_rng(2).normal(size=n)) * 1e5, 0.0)
+    x_dense = np.linalg.solve(np.asarray(ppe.dense_matrix(ppe.matvec_of(pr.j, unknown, off, diag), n)), np.asarray(b))
+    j_r, unk_r, off_r, diag_r = ppe.restrict(rows, pr.j, unknown, off, diag)
+    x_r, info = ppe.solve(ppe.matvec_of(j_r, unk_r, off_r, diag_r), b[rows], jnp.zeros(rows.shape[0]), diag_r, 1e-12, 5000)
+    x = np.zeros(n)
+    x[np.asarray(rows)] = np.asarray(x_r)
+    np.testing.assert_allclose(x, x_dense, rtol=1e-8, atol=1e-8 * np.abs(x_dense).max())

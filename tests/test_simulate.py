@@ -230,6 +230,33 @@ def test_short_list_changes_nothing():
     np.testing.assert_allclose(a.p, b.p, rtol=1e-9, atol=1e-6)
 
 
+@pytest.mark.parametrize("scene_name", ["small tank", "rolled tank with a baffle"])
+def test_verlet_skin_changes_nothing(scene_name):
+    """A neighbour list kept while no particle has moved half its skin (Verlet 1967) gives the
+    same steps as one rebuilt every step (float64; reference: solver.neighbor_skin = 0), with
+    fewer builds: the skin is an optimisation, not an approximation."""
+    import jax
+    import jax.numpy as jnp
+    from scenes import SMALL_TANK, design_config
+
+    if scene_name == "small tank":
+        base = config.loads(SMALL_TANK, {"solver.precision": "float64", "run.settle_time": 0.0})
+    else:
+        base = design_config(run__settle_time=0.0)
+    out = []
+    for skin in (0.3, 0.0):
+        prep = simulate.prepare(base.with_overrides({"solver.neighbor_skin": skin}))
+        fn, _ = simulate.compiled_chunk(prep.static, 60, prep.state, prep.params, prep.consts)
+        out.append(jax.device_get(fn(prep.state, prep.params, prep.consts, jnp.int32(60))))
+    (a, oa), (b, ob) = out
+    assert float(np.max(oa.max_speed)) > 1e-3  # the water moves
+    assert not np.any(oa.overflow) and not np.any(ob.overflow)
+    assert np.all(ob.rebuilt) and int(np.sum(oa.rebuilt)) < 60
+    np.testing.assert_allclose(a.pos, b.pos, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(a.p, b.p, rtol=1e-7, atol=1e-4)
+    np.testing.assert_allclose(oa.probes, ob.probes, rtol=1e-7, atol=1e-4)
+
+
 def test_speed_bound_default_and_runaway_stops(tmp_path, capsys):
     """The default speed bound is 3 sqrt(2 g H) plus the walls' largest speed (roll amplitude x
     frequency x farthest corner from the centre); a run whose fluid passes solver.speed_max stops
