@@ -61,7 +61,7 @@ def run_modes(config: str, sets: list[str], param: str, values: list[float], dev
     rows = []
     for label, ndev in modes:
         for warm in (True, False):
-            extra = ["--set", "run.end_time=" + repr(_interval(config, sets))] if warm else []
+            extra = ["--set", "run.end_time=" + repr(_interval(config, sets)), "--set", "run.peak_after=0.0"] if warm else []
             tag = f"{'warm' if warm else 'meas'}_{ndev or 'serial'}"
             wall = cpu = 0.0
             summaries = []

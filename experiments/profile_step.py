@@ -11,8 +11,8 @@ the particles are off the lattice and moving), then, on that state:
 - the same step with CG capped at one iteration: the difference is the pressure solve;
 - the same step with CG started from zero instead of the last pressure, without the Jacobi
   preconditioner, and with neither (their CG iterations per step beside their cost);
-- the neighbour build, the pair geometry over the full list, the short list (compaction + its
-  geometry), one pressure matrix-vector product in JAX, and the same product as a compiled
+- the neighbour build, the pair geometry over the full list, one pressure matrix-vector product
+  in JAX, and the same product as a compiled
   numba loop over the same neighbour table and weights (if numba is installed; it is not a
   dependency of mpsjax: ``pip install numba`` to get this row).
 
@@ -80,7 +80,8 @@ def profile(cfg: config.Config, steps: int, repeats: int, warm: float) -> tuple[
     # the step variants, compiled first and then timed in interleaved rounds (one chunk of each per
     # round), so that a machine whose load changes during the profile slows them all alike
     variants = [("step (warm-started Jacobi CG, the default)", st),
-                ("step without the short list", st._replace(spec=st.spec._replace(short_capacity=0, short_cutoff=0.0))),
+                ("step without the short section", st._replace(spec=st.spec._replace(short_capacity=0, short_cutoff=0.0))),
+                ("step rebuilding the neighbour list every step", st._replace(spec=st.spec._replace(skin=0.0))),
                 ("step with CG capped at 1 iteration", st._replace(cg_max_iter=1)),
                 ("step, CG from zero, Jacobi", st._replace(cg_warm_start=False)),
                 ("step, CG warm-started, no preconditioner", st._replace(cg_preconditioner="none")),
@@ -99,11 +100,11 @@ def profile(cfg: config.Config, steps: int, repeats: int, warm: float) -> tuple[
     stats = [(float(np.median(v)), float(np.percentile(v, 25)), float(np.percentile(v, 75))) for v in ts]
     t_step, cg = stats[0], iters[0]
     for k, (label, _) in enumerate(variants):
-        if k == 2:  # the capped step only serves the solve's share
+        if k == 3:  # the capped step only serves the solve's share
             continue
-        add(label if k in (0, 1) else f"{label} ({iters[k]:.1f} CG iterations)", stats[k])
-        if k == 1:
-            solve = (t_step[0] - stats[2][0]) * cg / max(cg - 1.0, 1.0)
+        add(label if k in (0, 1, 2) else f"{label} ({iters[k]:.1f} CG iterations)", stats[k])
+        if k == 2:
+            solve = (t_step[0] - stats[3][0]) * cg / max(cg - 1.0, 1.0)
             rows.append({"item": f"pressure solve ({cg:.1f} CG iterations)", "ms": solve, "q25": float("nan"), "q75": float("nan")})
 
     active = consts.kind != scene.INACTIVE
@@ -113,8 +114,6 @@ def profile(cfg: config.Config, steps: int, repeats: int, warm: float) -> tuple[
     pairs = jax.jit(lambda p, i: ops.pairs(p, i, st.re_nd, st.re_lap))
     add("pair geometry, full list", _times(lambda: pairs(state.pos, nl.idx), repeats * 4))
     pr = pairs(state.pos, nl.idx)
-    short = jax.jit(lambda p, i, r2: ops.pairs(p, neighbors.shorten(st.spec, i, r2)[0], st.re_nd, st.re_nd))
-    add("short list + its geometry", _times(lambda: short(state.pos, nl.idx, pr.r2), repeats * 4))
     w = pr.w_lap
     x = state.p
 
@@ -132,14 +131,16 @@ def profile(cfg: config.Config, steps: int, repeats: int, warm: float) -> tuple[
         add("pressure matvec, numba loop", _times(lambda: nb(xn, wn, jn, out), repeats * 40))
     for r in rows:
         r["share"] = r["ms"] / t_step[0]
+    out = jax.block_until_ready(fns[0](state, params, consts, big))[1]
     facts = {"particles": int(np.asarray(active).sum()), "K": st.spec.capacity, "Ks": st.spec.short_capacity,
-             "cg_iters": cg, "device": jax.devices()[0].platform, "cpus": os.cpu_count()}
+             "cg_iters": cg, "rebuilds": float(np.mean(np.asarray(out.rebuilt))), "device": jax.devices()[0].platform, "cpus": os.cpu_count()}
     return rows, facts
 
 
 def table(rows, facts) -> str:
     head = (f"{facts['particles']} particles, K = {facts['K']}, Ks = {facts['Ks']}, {facts['cg_iters']:.1f} CG "
-            f"iterations/step, {facts['device']} ({facts['cpus']} CPUs)\n\n"
+            f"iterations/step, neighbour rebuilds in {100 * facts['rebuilds']:.0f} % of the steps, "
+            f"{facts['device']} ({facts['cpus']} CPUs)\n\n"
             "| item | ms (median) | q25-q75 | share of the step |\n|---|---|---|---|")
     lines = [head]
     for r in rows:

@@ -162,7 +162,8 @@ def spec_from_json(d: dict) -> neighbors.NeighborSpec:
                                   n_cells=tuple(int(x) for x in d["n_cells"]), cell_size=float(d["cell_size"]),
                                   cell_capacity=int(d["cell_capacity"]), capacity=int(d["capacity"]),
                                   short_cutoff=float(d.get("short_cutoff", 0.0)),
-                                  short_capacity=int(d.get("short_capacity", 0)), skin=float(d.get("skin", 0.0)))
+                                  short_capacity=int(d.get("short_capacity", 0)), skin=float(d.get("skin", 0.0)),
+                                  lap_capacity=int(d.get("lap_capacity", 0)))
 
 
 # --------------------------------------------------------------------------- resume checks

@@ -122,7 +122,7 @@ def _total_fn(cfg: Config, st, keys: tuple, objective: str, window, temperature:
         r = simulate.rollout(prob, params, remat=remat)
         value = objectives.evaluate(obj, cfg, r.probes, r.wall_force, window, temperature)
         aux = {"failed": r.failed, "first_bad": r.first_failed, "overflow": r.overflow, "nbr_max": r.nbr_max,
-               "cell_max": r.cell_max, "short_max": r.short_max, "far_max": r.far_max, "cg_mean": jnp.mean(r.cg_iters)}
+               "cell_max": r.cell_max, "short_max": r.short_max, "far_max": r.far_max, "lap_max": r.lap_max, "cg_mean": jnp.mean(r.cg_iters)}
         return value, aux
 
     return total
@@ -151,7 +151,7 @@ def reverse(cfg: Config, keys, objective: str, values=None, *, window=None,
         aux = jax.device_get(aux)
         if not np.any(aux["overflow"]):
             break
-        st = problem_mod.grow(st, aux["nbr_max"], aux["cell_max"], aux["short_max"], aux["far_max"])
+        st = problem_mod.grow(st, aux["nbr_max"], aux["cell_max"], aux["short_max"], aux["far_max"], aux["lap_max"])
     out = []
     for i in range(values.shape[0]):
         bad = bool(aux["failed"][i])

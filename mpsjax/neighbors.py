@@ -30,12 +30,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["NeighborSpec", "NeighborList", "allocate", "build", "grow", "short", "stale", "update"]
+__all__ = ["NeighborSpec", "NeighborList", "allocate", "build", "compact", "grow", "short", "stale", "update"]
 
 # Cells are made this much larger than the cutoff so that float rounding in
 # ``floor((x - lo) / cell_size)`` cannot separate a true neighbour pair by
 # more than one cell.
 _CELL_MARGIN = 1e-3
+# Head-room of lap_capacity (the pressure matrix's compacted columns): its count is measured every
+# step and regrown on overflow, and every slot costs in each CG iteration, so it is sized tighter.
+LAP_FACTOR = 1.1
 
 
 class NeighborSpec(NamedTuple):
@@ -59,6 +62,9 @@ class NeighborSpec(NamedTuple):
             (the short list, :func:`short`: the operators whose kernel reaches only the short
             radius loop over Ks slots), slots ``[Ks, K)`` the others; each section has its valid
             entries first.
+        lap_capacity: ``Kl``, the most neighbours closer than ``cutoff - skin`` a particle may
+            have (the columns of the pressure matrix, compacted every step by
+            :func:`mpsjax.ppe.restrict`); 0: not used.
         skin: the part of ``cutoff`` [m] that is margin (a Verlet skin): a list built at
             positions r0 holds every pair closer than ``cutoff - skin`` (and its short section
             every pair closer than ``short_cutoff``) at any positions r with
@@ -76,6 +82,7 @@ class NeighborSpec(NamedTuple):
     short_cutoff: float = 0.0
     short_capacity: int = 0
     skin: float = 0.0
+    lap_capacity: int = 0
 
 
 class NeighborList(NamedTuple):
@@ -170,9 +177,10 @@ def allocate(positions, active, cutoff, lo, hi, *, capacity_factor=1.3,
         short_cutoff = 0.0
     spec = NeighborSpec(dim=dim, cutoff=cutoff, lo=grid_lo, n_cells=n_cells,
                         cell_size=cell_size, cell_capacity=1, capacity=1, skin=skin)
-    cuts = (cutoff, short_cutoff + skin) if short_cutoff > 0.0 else (cutoff,)
-    max_cell, counts = _host_counts(spec, positions[active], cuts)
-    spec = spec._replace(cell_capacity=_sized(max_cell, capacity_factor, min_capacity))
+    cuts = (cutoff, short_cutoff + skin) if short_cutoff > 0.0 else (cutoff, cutoff)
+    max_cell, counts = _host_counts(spec, positions[active], cuts + (cutoff - skin,))
+    spec = spec._replace(cell_capacity=_sized(max_cell, capacity_factor, min_capacity),
+                         lap_capacity=_sized(counts[2].max(initial=0), LAP_FACTOR, min_capacity))
     if short_cutoff > 0.0:
         ks = _sized(counts[1].max(initial=0), capacity_factor, min_capacity)
         kf = _sized((counts[0] - counts[1]).max(initial=0), capacity_factor, min_capacity)
@@ -227,7 +235,7 @@ def _host_maxima(spec: NeighborSpec, x: np.ndarray) -> tuple:
     return cap, int(count.max(initial=0))
 
 
-def grow(spec: NeighborSpec, nl: NeighborList, factor=1.5, short_max=None, far_max=None) -> NeighborSpec:
+def grow(spec: NeighborSpec, nl: NeighborList, factor=1.5, short_max=None, far_max=None, lap_max=None) -> NeighborSpec:
     """Return a spec with larger buffers after an overflow (host).
 
     Only ``nl.count`` and ``nl.max_cell`` are read (``idx`` / ``overflow`` may
@@ -242,9 +250,12 @@ def grow(spec: NeighborSpec, nl: NeighborList, factor=1.5, short_max=None, far_m
     underestimates, so they are additionally scaled by ``max_cell / cell_capacity`` (capped at
     ``3**dim * cell_capacity``, the number of candidates, beyond which capacity is useless).
     Capacities never shrink.  One call is usually enough; callers should still rebuild and
-    repeat while ``overflow`` is set.
+    repeat while ``overflow`` is set.  ``lap_max``: the largest count of neighbours closer than
+    ``cutoff - skin`` seen; ``lap_capacity`` grows the same way when it is exceeded.
     """
     mx = lambda a: int(np.max(np.asarray(a), initial=0))  # noqa: E731
+    if spec.lap_capacity and lap_max is not None and mx(lap_max) > spec.lap_capacity:
+        spec = spec._replace(lap_capacity=_sized(mx(lap_max), factor, 1))
     max_count, max_cell = mx(nl.count), mx(nl.max_cell)
     cell_over = max_cell > spec.cell_capacity
     if spec.short_capacity:
@@ -378,8 +389,13 @@ def build(spec: NeighborSpec, positions, active) -> NeighborList:
         rs = spec.short_cutoff + spec.skin
         near_mask = mask & (r2 < rs * rs)
         near = jnp.sum(near_mask, axis=1, dtype=jnp.int32)
-        idx = jnp.concatenate([_compact(cand, near_mask, ks, sentinel),
-                               _compact(cand, mask & ~near_mask, k - ks, sentinel)], axis=1)
+        far_mask = mask & ~near_mask
+        # one scatter: near entries to slots [0, ks), the others to [ks, k); overflow dropped
+        pn = jnp.cumsum(near_mask, axis=1, dtype=jnp.int32) - 1
+        pf = ks + jnp.cumsum(far_mask, axis=1, dtype=jnp.int32) - 1
+        pos = jnp.where(near_mask & (pn < ks), pn, jnp.where(far_mask & (pf < k), pf, k))
+        rows = jnp.arange(n, dtype=jnp.int32)[:, None]
+        idx = jnp.full((n, k), sentinel, jnp.int32).at[rows, pos].set(cand, mode="drop")
         overflow = jnp.any(near > ks) | jnp.any(count - near > k - ks)
     else:
         near = jnp.zeros_like(count)
@@ -416,6 +432,17 @@ def update(spec: NeighborSpec, nl: NeighborList, positions, active, axis_name=No
         need = jax.lax.pmax(need.astype(jnp.int32), axis_name) > 0
     new = jax.lax.cond(need, lambda: build(spec, positions, active), lambda: nl)
     return new, need
+
+
+def compact(arrays: tuple, mask: jax.Array, k: int, fills: tuple) -> tuple:
+    """Move the ``mask``-ed entries of each row of every array in ``arrays`` (each (N, M)) to the
+    front of k slots, in their order, the rest filled with the matching entry of ``fills``;
+    entries beyond k are dropped. One cumulative sum serves them all. Returns a tuple of (N, k)."""
+    n = mask.shape[0]
+    pos = jnp.cumsum(mask, axis=1, dtype=jnp.int32) - 1
+    pos = jnp.where(mask, pos, k)  # invalid -> out of bounds -> dropped
+    rows = jnp.arange(n, dtype=jnp.int32)[:, None]
+    return tuple(jnp.full((n, k), f, a.dtype).at[rows, pos].set(a, mode="drop") for a, f in zip(arrays, fills))
 
 
 def _compact(cand: jax.Array, mask: jax.Array, k: int, sentinel) -> jax.Array:

@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from . import neighbors
 from .operators import Pairs, gather
 
 
@@ -67,15 +68,25 @@ def matvec_of(j, unknown, off, diag) -> Callable:
     return matvec
 
 
-def restrict(rows, j, unknown, off, diag):
-    """The system of :func:`operator_weights` on a subset of its rows: rows (R,) int32, the
-    particles that may be unknowns (every other row is an identity row with b = 0, P = 0, and no
-    unknown row couples to it).  Returns (j_r (R, K) neighbour indices into the R rows, the sentinel
-    R for neighbours outside them; unknown (R,); off (R, K); diag (R,)): the same matrix on R
-    instead of N unknowns, so that CG loops over the fluid and wall particles only."""
+def restrict(rows, j, unknown, off, diag, capacity: int = 0):
+    """The system of :func:`operator_weights` on a subset of its rows and, with ``capacity``, on
+    its nonzero columns only.
+
+    rows: (R,) int32, the particles that may be unknowns (every other row is an identity row with
+    b = 0, P = 0, and no unknown row couples to it); capacity: Kc, the slots kept per row for the
+    nonzero off-diagonal weights (0: all K).  Returns (j_r (R, Kc) neighbour indices into the R
+    rows, the sentinel R for empty slots; unknown (R,); off (R, Kc); diag (R,); count (R,) int32 the
+    nonzero weights per row, above Kc when the capacity overflowed and the system is incomplete):
+    the same matrix on R instead of N unknowns and Kc instead of K slots, so that CG loops over the
+    fluid and wall particles and their coupled neighbours only."""
     n, r = unknown.shape[0], rows.shape[0]
     to_row = jnp.full((n + 1,), r, jnp.int32).at[rows].set(jnp.arange(r, dtype=jnp.int32))
-    return to_row[j[rows]], unknown[rows], off[rows], diag[rows]
+    j_r, off_r = to_row[j[rows]], off[rows]
+    nz = off_r != 0
+    count = jnp.sum(nz, axis=1, dtype=jnp.int32)
+    if capacity:
+        j_r, off_r = neighbors.compact((j_r, off_r), nz, capacity, (r, 0))
+    return j_r, unknown[rows], off_r, diag[rows], count
 
 
 def make_operator(pr: Pairs, unknown, solid_or_fluid_j, coef: float, diag_extra, empty_zero=None, n0_lap: float = 0.0):

@@ -335,12 +335,13 @@ def build(cfg: Config, spec: neighbors.NeighborSpec | None = None) -> Problem:
     return Problem(cfg, st, params, consts, sc)
 
 
-def grow(st: Static, nbr_max, cell_max, short_max, far_max=None) -> Static:
+def grow(st: Static, nbr_max, cell_max, short_max, far_max=None, lap_max=None) -> Static:
     """Static with a neighbour spec large enough for the observed largest neighbour count, cell
-    occupancy, short-section and far-section counts (any shape; their maxima): where an overflow
-    is handled."""
+    occupancy, short-section, far-section and pressure-matrix column counts (any shape; their
+    maxima): where an overflow is handled."""
     spec = neighbors.grow(st.spec, neighbors.NeighborList(None, np.asarray(nbr_max), np.asarray(cell_max), None),
-                          short_max=np.asarray(short_max), far_max=None if far_max is None else np.asarray(far_max))
+                          short_max=np.asarray(short_max), far_max=None if far_max is None else np.asarray(far_max),
+                          lap_max=None if lap_max is None else np.asarray(lap_max))
     return st._replace(spec=spec)
 
 

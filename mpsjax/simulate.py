@@ -101,15 +101,26 @@ def _float_part(s: State):
     return (s.pos, s.vel, s.p, s.t)
 
 
+def member_strategy(backend: str | None = None) -> str:
+    """How a device steps the members it holds: 'vmap' (one batched computation: a GPU runs the
+    members in parallel) or 'map' (``lax.map``: one member after another, each the unbatched
+    step).  On a CPU, vmap gains nothing from parallel hardware and costs much (CG's batched
+    loop runs to the slowest member, batched gathers): 2 members vmapped took 2.6 times one
+    member (study Case 2, l0 = 0.01; experiments/bench_sweep.py), so CPUs map.  Parallelism on a
+    CPU comes from splitting members over host devices (``--cpu-devices``)."""
+    return "map" if (backend or jax.default_backend()) == "cpu" else "vmap"
+
+
 @functools.lru_cache(maxsize=16)
-def _batched(st: Static, length: int, n_tan: int, single: bool, mesh=None):
+def _batched(st: Static, length: int, n_tan: int, single: bool, mesh=None, strategy: str = "vmap"):
     """jit'ed functions over a member axis M: init, chunk, neighbour rebuild, initial tangent,
     kinds.  single (M = 1, no tangents): the chunk is the unbatched one, the member axis only
     squeezed and restored, so a run is bitwise today's unbatched run at its speed.  n_tan > 0:
     the chunk also pushes n_tan tangent directions of (state floats, params) through (jvp).
     mesh: with several devices the chunk runs under ``jax.shard_map``: each device steps its own
     members as its own computation, with no cross-device step (CG's loop and the neighbour
-    rebuild test are per device), so that devices on one host run at once."""
+    rebuild test are per device), so that devices on one host run at once.  strategy: how each
+    device steps its members (:func:`member_strategy`)."""
     chunk = make_chunk(st, length)
     # members rebuild their neighbour lists together (a batched lax.cond would run both branches)
     chunk_m = make_chunk(st, length, axis_name=MEMBERS)
@@ -121,10 +132,12 @@ def _batched(st: Static, length: int, n_tan: int, single: bool, mesh=None):
         kind = resolve(consts, params, st).kind
         return state._replace(nbr=neighbors.build(st.spec, state.pos, kind != scene_mod.INACTIVE))
 
+    one_chunk = chunk_m if strategy == "vmap" else chunk
+
     def chunk_tan(state, params, consts, stop, d_fl, d_par):
         def fun(fl, par):
             s_in = state._replace(pos=fl[0], vel=fl[1], p=fl[2], t=fl[3])
-            s_out, obs = chunk_m(s_in, par, consts, stop)
+            s_out, obs = one_chunk(s_in, par, consts, stop)
             return (_float_part(s_out), (obs.probes, obs.wall_force)), (s_out, obs)
 
         def one(dfl, dpar):
@@ -146,11 +159,22 @@ def _batched(st: Static, length: int, n_tan: int, single: bool, mesh=None):
         v_chunk = jax.jit(lambda s, p, c, n: ex(chunk(sq(s), sq(p), c, n[0])))
     else:
         if n_tan == 0:
-            f = jax.vmap(chunk_m, in_axes=(0, 0, None, 0), axis_name=MEMBERS)
             specs = (B, B, P(), B), B
+            if strategy == "vmap":
+                f = jax.vmap(chunk_m, in_axes=(0, 0, None, 0), axis_name=MEMBERS)
+            else:
+                def f(state, params, consts, stop):
+                    return lax.map(lambda a: chunk(a[0], a[1], consts, a[2]), (state, params, stop))
         else:
-            f = jax.vmap(chunk_tan, in_axes=(0, 0, None, 0, 1, 1), out_axes=(0, 0, 1), axis_name=MEMBERS)
             specs = (B, B, P(), B, BT, BT), (B, B, BT)
+            if strategy == "vmap":
+                f = jax.vmap(chunk_tan, in_axes=(0, 0, None, 0, 1, 1), out_axes=(0, 0, 1), axis_name=MEMBERS)
+            else:
+                def f(state, params, consts, stop, d_fl, d_par):
+                    front = lambda t: jax.tree.map(lambda a: jnp.moveaxis(a, 1, 0), t)  # noqa: E731 (T, M) -> (M, T)
+                    s_, o_, tans = lax.map(lambda a: chunk_tan(a[0], a[1], consts, a[2], a[3], a[4]),
+                                           (state, params, stop, front(d_fl), front(d_par)))
+                    return s_, o_, jax.tree.map(lambda a: jnp.moveaxis(a, 0, 1), tans)
         if mesh is not None and mesh.size > 1:
             f = jax.shard_map(f, mesh=mesh, in_specs=specs[0], out_specs=specs[1], check_vma=False)
         v_chunk = jax.jit(f)
@@ -295,7 +319,8 @@ def _run_batch(cfg: Config, params_b: Params, out: str | None, clock: CompileClo
 
     compile_before = meta["timings"]["compile_s"] if meta is not None else 0.0
     t_, c_ = time.perf_counter(), clock.total
-    v_init, v_chunk, v_rebuild, v_init_tan, v_kinds = _batched(st, L, n_tan, single, mesh)
+    strategy = member_strategy(devs[0].platform if devs else None)
+    v_init, v_chunk, v_rebuild, v_init_tan, v_kinds = _batched(st, L, n_tan, single, mesh, strategy)
     t0 = jnp.asarray(-settle * dt, consts.rest.dtype)
     kinds = np.asarray(dev.get(v_kinds(params_b, consts)))  # (Mp, N): the plates placed per member
     if meta is not None:
@@ -403,8 +428,8 @@ def _run_batch(cfg: Config, params_b: Params, out: str | None, clock: CompileClo
             if over.any():  # re-allocate with more room for all members and redo the chunk
                 live = alive[:, None]
                 st = grow(st, np.where(live, obs.nbr_max, 0), np.where(live, obs.cell_max, 0), np.where(live, obs.short_max, 0),
-                          np.where(live, obs.far_max, 0))
-                v_init, v_chunk, v_rebuild, v_init_tan, _ = _batched(st, L, n_tan, single, mesh)
+                          np.where(live, obs.far_max, 0), np.where(live, obs.lap_max, 0))
+                v_init, v_chunk, v_rebuild, v_init_tan, _ = _batched(st, L, n_tan, single, mesh, strategy)
                 state = v_rebuild(state, params, consts)
                 stats["realloc"] += 1
                 note(f"neighbour list overflow: re-allocated (capacity {st.spec.capacity}, cell capacity {st.spec.cell_capacity})")
@@ -584,7 +609,7 @@ class Rollout(NamedTuple):
     cg_iters (S,); failed: () bool, any step (relaxed start included) failed a check;
     first_failed: () int, the first failing run step (1-based) or -1; overflow: () bool, a
     neighbour list overflowed (the result is not to be trusted: :func:`mpsjax.problem.grow` the
-    static and call again); nbr_max, cell_max, short_max, far_max: () int, the sizes to grow to."""
+    static and call again); nbr_max, cell_max, short_max, far_max, lap_max: () int, the sizes to grow to."""
 
     probes: jnp.ndarray
     wall_force: jnp.ndarray
@@ -599,6 +624,7 @@ class Rollout(NamedTuple):
     cell_max: jnp.ndarray
     short_max: jnp.ndarray
     far_max: jnp.ndarray
+    lap_max: jnp.ndarray
 
 
 def rollout(problem: Problem, params: Params, *, remat: str = "both") -> Rollout:
@@ -625,11 +651,12 @@ def rollout(problem: Problem, params: Params, *, remat: str = "both") -> Rollout
     flat = lambda a, k: a.reshape((a.shape[0] * a.shape[1],) + a.shape[2:])[:k]  # (chunks, L, ...) -> (S, ...)
     state = init_state(st, consts, params, -settle * cfg.solver.dt)
     bad_s = over_s = jnp.asarray(False)
-    nmax = cmax = smax = fmax = jnp.int32(0)
+    nmax = cmax = smax = fmax = lmax = jnp.int32(0)
     if settle:
         state, o = phase(state, settle_params(cfg, params), math.ceil(settle / L), settle)
         bad_s, over_s = jnp.any(flat(failed(o), settle)), jnp.any(o.overflow)
-        nmax, cmax, smax, fmax = jnp.max(o.nbr_max), jnp.max(o.cell_max), jnp.max(o.short_max), jnp.max(o.far_max)
+        nmax, cmax, smax, fmax, lmax = (jnp.max(o.nbr_max), jnp.max(o.cell_max), jnp.max(o.short_max), jnp.max(o.far_max),
+                                        jnp.max(o.lap_max))
         state = state._replace(t=jnp.zeros_like(state.t), step=jnp.int32(0))
     state, o = phase(state, params, math.ceil(n_total / L), n_total)
     bad = flat(failed(o), n_total)
@@ -637,4 +664,5 @@ def rollout(problem: Problem, params: Params, *, remat: str = "both") -> Rollout
                    flat(o.max_speed, n_total), flat(o.cg_iters, n_total), bad_s | jnp.any(bad),
                    jnp.where(jnp.any(bad), jnp.argmax(bad) + 1, -1), over_s | jnp.any(flat(o.overflow, n_total)),
                    jnp.maximum(nmax, jnp.max(o.nbr_max)), jnp.maximum(cmax, jnp.max(o.cell_max)),
-                   jnp.maximum(smax, jnp.max(o.short_max)), jnp.maximum(fmax, jnp.max(o.far_max)))
+                   jnp.maximum(smax, jnp.max(o.short_max)), jnp.maximum(fmax, jnp.max(o.far_max)),
+                   jnp.maximum(lmax, jnp.max(o.lap_max)))

@@ -124,7 +124,8 @@ class Observables(NamedTuple):
     nbr_max, cell_max, short_max: the largest neighbour count, cell occupancy and short-section count
     (to re-size on overflow); rebuilt: whether the neighbour list was rebuilt this step (with a
     skin it is kept while no particle has moved half the skin); far_max: the largest neighbour count
-    outside the list's short section (mpsjax.neighbors.NeighborSpec);
+    outside the list's short section (mpsjax.neighbors.NeighborSpec); lap_max: the most nonzero
+    off-diagonal entries in a row of the pressure matrix (to re-size its compacted columns);
     bad_index, bad_pos: the first particle beyond a wall or with a non-finite position, else -1."""
 
     probes: jnp.ndarray
@@ -149,6 +150,7 @@ class Observables(NamedTuple):
     bad_pos: jnp.ndarray
     rebuilt: jnp.ndarray
     far_max: jnp.ndarray
+    lap_max: jnp.ndarray
 
 
 def gravity_vector(dim: int, g, dtype):
@@ -288,10 +290,12 @@ def make_step(st: Static, axis_name=None):
                 hier = multigrid.build(st.spec, r_star, pr, unknown, diag, off)
                 dims = multigrid.grid_dims(st.spec.n_cells)
                 prec = lambda r: multigrid.apply(hier, r, dims)  # noqa: E731
-                rows = None
+                rows, lap_max, lap_over = None, jnp.int32(0), jnp.asarray(False)
             else:  # CG over the rows that may be unknown only
                 rows = consts.rows
-                j_r, unk_r, off_r, diag_r = ppe.restrict(rows, pr.j, unknown, off, diag)
+                j_r, unk_r, off_r, diag_r, cols = ppe.restrict(rows, pr.j, unknown, off, diag, st.spec.lap_capacity)
+                lap_max = jnp.max(cols)
+                lap_over = (lap_max > st.spec.lap_capacity) if st.spec.lap_capacity else jnp.asarray(False)
                 matvec = ppe.matvec_of(j_r, unk_r, off_r, diag_r)
                 b, x0 = b[rows], x0[rows]
                 prec = diag_r if st.cg_preconditioner == "jacobi" else jnp.ones_like(diag_r)
@@ -345,9 +349,9 @@ def make_step(st: Static, axis_name=None):
             cg_fail = (info.iterations >= st.cg_max_iter) & (info.residual > st.cg_tol)
             wall_force = consts.face_area @ p
             obs = Observables(obs_p, gauges, front, wall_force, max_speed, cfl, info.iterations, info.residual,
-                              jnp.sum(surface & fluid).astype(jnp.int32), nan, escaped, nbr.overflow, cg_fail,
+                              jnp.sum(surface & fluid).astype(jnp.int32), nan, escaped, nbr.overflow | lap_over, cg_fail,
                               cfl > st.cfl_max, max_speed > st.speed_max, jnp.max(nbr.count), nbr.max_cell, short_max, bad_index,
-                              r_new[jnp.maximum(bad_index, 0)], rebuilt, far_max)
+                              r_new[jnp.maximum(bad_index, 0)], rebuilt, far_max, lap_max)
 
         new = State(r_new, u_new, p, t1, state.step + 1, nbr)
         return new, obs

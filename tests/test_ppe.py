@@ -99,8 +99,15 @@ def test_restricted_rows_solve_the_same_system():
     n = unknown.shape[0]
     b = jnp.where(unknown, jnp.asarray(np.random.default_rng(2).normal(size=n)) * 1e5, 0.0)
     x_dense = np.linalg.solve(np.asarray(ppe.dense_matrix(ppe.matvec_of(pr.j, unknown, off, diag), n)), np.asarray(b))
-    j_r, unk_r, off_r, diag_r = ppe.restrict(rows, pr.j, unknown, off, diag)
-    x_r, info = ppe.solve(ppe.matvec_of(j_r, unk_r, off_r, diag_r), b[rows], jnp.zeros(rows.shape[0]), diag_r, 1e-12, 5000)
-    x = np.zeros(n)
-    x[np.asarray(rows)] = np.asarray(x_r)
-    np.testing.assert_allclose(x, x_dense, rtol=1e-8, atol=1e-8 * np.abs(x_dense).max())
+    count = ppe.restrict(rows, pr.j, unknown, off, diag)[4]
+    kc = int(count.max())
+    assert kc < pr.j.shape[1]  # columns compacted: fewer slots than the list's
+    for cap in (0, kc):  # rows only, then rows and nonzero columns
+        j_r, unk_r, off_r, diag_r, cnt = ppe.restrict(rows, pr.j, unknown, off, diag, cap)
+        assert off_r.shape[1] == (cap or pr.j.shape[1]) and int(cnt.max()) == kc
+        x_r, info = ppe.solve(ppe.matvec_of(j_r, unk_r, off_r, diag_r), b[rows], jnp.zeros(rows.shape[0]), diag_r, 1e-12, 5000)
+        x = np.zeros(n)
+        x[np.asarray(rows)] = np.asarray(x_r)
+        np.testing.assert_allclose(x, x_dense, rtol=1e-8, atol=1e-8 * np.abs(x_dense).max())
+    # too few column slots: the count says so (the step flags an overflow and the driver regrows)
+    assert int(ppe.restrict(rows, pr.j, unknown, off, diag, kc - 1)[4].max()) > kc - 1
