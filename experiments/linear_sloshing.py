@@ -32,12 +32,13 @@ from mpsjax import analysis, config, io, scene, simulate, theory  # noqa: E402
 
 # the bundled still-water scene: reference tank, P1 and P2, 0.2 s relaxed start, 5 ms rows
 BASE = str(ROOT / "configs" / "hydrostatic.toml")
+F64 = {"solver.precision": "float64", "solver.cg_tol": 1e-8}  # measured in float64 (the bundled scene is float32)
 
 
 def free_oscillation(l0: float, dt: float, out: str, periods_free: float = 4.0) -> dict:
     """Sway at omega_1 for 1.5 periods (ramped over a quarter period each end), then free
     oscillation; returns the first-mode frequency of P1 and P2 after the motion stops."""
-    cfg0 = config.load(BASE, {"l0": l0, "solver.dt": dt, "run.progress": False})
+    cfg0 = config.load(BASE, {"l0": l0, "solver.dt": dt, "run.progress": False, **F64})
     h = scene.still_water_depth(cfg0)
     w1 = theory.natural_frequency(1, cfg0.tank.length, h, cfg0.fluid.gravity)
     T = 2 * math.pi / w1
@@ -58,7 +59,7 @@ def free_oscillation(l0: float, dt: float, out: str, periods_free: float = 4.0) 
 def forced_roll(l0: float, dt: float, omega: float, omega1_sim: float, out: str, end_time: float = 6.0) -> dict:
     """1-degree roll at omega about the tank centre with a 0.5 s ramp; amplitude at omega of P1
     and P2 (least squares over t > 1 s with components at omega and omega1_sim) against theory."""
-    cfg = config.load(BASE, {"l0": l0, "solver.dt": dt, "run.progress": False, "motion.kind": "roll", "motion.roll_amplitude": 1.0,
+    cfg = config.load(BASE, {"l0": l0, "solver.dt": dt, "run.progress": False, **F64, "motion.kind": "roll", "motion.roll_amplitude": 1.0,
                               "motion.frequency": omega, "motion.ramp_time": 0.5, "run.end_time": end_time})
     s = simulate.run(cfg, out, overwrite=True)
     ser = io.read_series(f"{out}/series.csv")

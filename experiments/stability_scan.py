@@ -61,7 +61,8 @@ def main(argv=None):
     for name, ov in VARIANTS.items():
         if a.only and not any(name.startswith(s + " ") for s in a.only):
             continue
-        cfg = base.with_overrides({"l0": a.l0, "run.end_time": a.end_time, "solver.precision": a.precision, **ov})
+        cfg = base.with_overrides({"l0": a.l0, "run.end_time": a.end_time, "solver.precision": a.precision,
+                                   "solver.cg_tol": 1e-8 if a.precision == "float64" else 1e-5, **ov})
         out = f"/tmp/mpsjax_scan/{abs(hash(name))}"
         s = simulate.run(cfg, out, progress=False, overwrite=True)
         d = read_series(os.path.join(out, "series.csv"))

@@ -146,7 +146,7 @@ def bench_case(cfg: config.Config, steps: int, repeats: int) -> dict:
     share_solve = max(0.0, (t_step - t_cg1) / t_step * it / max(it - 1.0, 1.0))
     n = int(np.asarray(active).sum())
     pps = [n / t for t in times]
-    return {"l0": cfg.l0, "precision": cfg.solver.precision, "preconditioner": cfg.solver.cg_preconditioner, "particles": n,
+    return {"l0": cfg.l0, "precision": cfg.solver.precision, "preconditioner": st.cg_preconditioner, "particles": n,
             "fluid": int((np.asarray(consts.kind) == scene.FLUID).sum()), "compile_s": compile_s,
             "s_per_step": t_step, "s_per_step_std": float(np.std(times)), "particle_steps_per_s": float(np.mean(pps)),
             "particle_steps_per_s_std": float(np.std(pps)), "cg_iters_mean": it,

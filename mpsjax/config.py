@@ -79,7 +79,7 @@ SECTIONS: dict[str, dict[str, F]] = {
         "cg_tol": _num("float", 1e-8, "relative residual at which CG stops", lo=0.0, hi=0.1, lo_open=True),
         "cg_max_iter": _num("int", 1000, "CG iteration cap (hitting it is a reported failure)", lo=1, hi=100000),
         "cg_warm_start": F("bool", True, "start CG from the last step's pressure (false: from zero)"),
-        "cg_preconditioner": F("str", "jacobi", "CG preconditioner: 'jacobi' (the diagonal), 'multigrid' (a V-cycle over the neighbour cells, mpsjax.multigrid: iterations that grow little with resolution) or 'none'", choices=("jacobi", "multigrid", "none")),
+        "cg_preconditioner": F("str", "auto", "CG preconditioner: 'jacobi' (the diagonal), 'multigrid' (a V-cycle over the neighbour cells, mpsjax.multigrid: iterations that grow little with resolution), 'none', or 'auto': multigrid from 4,000 active particles (where it was measured to pay: 1.2 times faster than Jacobi at 4,492 in float64, 1.5 times in float32), Jacobi below", choices=("auto", "jacobi", "multigrid", "none")),
         "precision": F("str", "float64", "floating-point precision of the particle state", choices=("float32", "float64")),
         "gradient": F("str", "diff", "pressure-gradient pair term: 'sum' (P_j+P_i), 'min' (P_j-min P), 'diff' (P_j-P_i), 'cmps' (P_i+P_j-Pmin_i-Pmin_j)", choices=("sum", "min", "diff", "cmps")),
         "gradient_correction": F("bool", True, "multiply the gradient by the corrective matrix (exact for linear fields)"),

@@ -70,8 +70,22 @@ def static_of(cfg: Config, sc: scene_mod.Scene, spec: neighbors.NeighborSpec) ->
         shifting=s.shifting, shifting_max=s.shifting_max * l0,
         probe_radius=cfg.probe.radius * l0, probe_particles=cfg.probe.particles, cfl_max=s.cfl_max, speed_max=speed_bound(cfg, sc),
         moving=cfg.motion.kind != "none", laplacian_empty=s.laplacian_empty,
-        cg_warm_start=s.cg_warm_start, cg_preconditioner=s.cg_preconditioner,
+        cg_warm_start=s.cg_warm_start, cg_preconditioner=preconditioner(cfg, sc),
         baffle_windows=tuple(scene_mod.hidden_window(b.length, b.thickness, l0) for b in cfg.baffles))
+
+
+MULTIGRID_MIN_PARTICLES = 4000  # solver.cg_preconditioner = 'auto': multigrid from this many active particles
+
+
+def preconditioner(cfg: Config, sc: scene_mod.Scene) -> str:
+    """The CG preconditioner a config gets: solver.cg_preconditioner, or for 'auto' multigrid
+    from MULTIGRID_MIN_PARTICLES active particles and Jacobi below (the still-water step at 4,492
+    particles: multigrid 29 against Jacobi 35 ms in float64, 17 against 25 in float32;
+    experiments/results/bench_speed_hydrostatic.md; smaller scenes were not measured to gain)."""
+    pc = cfg.solver.cg_preconditioner
+    if pc != "auto":
+        return pc
+    return "multigrid" if int(np.sum(sc.kind != scene_mod.INACTIVE)) >= MULTIGRID_MIN_PARTICLES else "jacobi"
 
 
 def motion_params(cfg: Config, dtype=jnp.float64) -> motion_mod.MotionParams:

@@ -56,7 +56,7 @@ class Record:
         self.cfg, self.n_total = cfg, n_total
         self.dt, self.m, self.peak_after = cfg.solver.dt, interval_steps(cfg), cfg.run.peak_after
         P = len(cfg.probes)
-        self.stats = dict(cg_sum=0, cg_max=0, cfl=0.0, res=0.0, escaped=0, steps=0, speed=0.0, noise_n=0, rows=0,
+        self.stats = dict(cg_sum=0, cg_max=0, rebuilds=0, cfl=0.0, res=0.0, escaped=0, steps=0, speed=0.0, noise_n=0, rows=0,
                           raw_peak=np.full(P, -np.inf), noise_sq=np.zeros(P), series_peak=np.full(P, -np.inf),
                           wf_sum=np.zeros(2))
         self.rows: list[list[float]] = []
@@ -86,6 +86,7 @@ class Record:
             good = slice(0, n_ok)
             s["cg_sum"] += int(obs.cg_iters[good].sum())
             s["cg_max"] = max(s["cg_max"], int(obs.cg_iters[good].max()))
+            s["rebuilds"] += int(np.sum(obs.rebuilt[good])) if hasattr(obs, "rebuilt") else 0
             s["cfl"] = max(s["cfl"], float(obs.cfl[good].max()))
             s["res"] = max(s["res"], float(obs.cg_residual[good].max()))
             s["escaped"] = max(s["escaped"], int(obs.escaped[good].max()))
@@ -131,6 +132,7 @@ class Record:
             "simulated_time": steps * self.dt,
             "series_rows": s["rows"],
             "cg_iterations": {"mean": s["cg_sum"] / steps if steps else 0.0, "max": s["cg_max"]},
+            "neighbor_rebuilds": {"count": s["rebuilds"], "per_step": s["rebuilds"] / steps if steps else 0.0},
             "worst_cfl": s["cfl"],
             "worst_residual": s["res"],
             "final_max_speed": s["speed"],

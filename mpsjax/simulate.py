@@ -558,7 +558,7 @@ def _run_batch(cfg: Config, params_b: Params, out: str | None, clock: CompileClo
                             "note": f"wall seconds per step of each full {L}-step chunk run in this session"
                                     + (f", for all {M} members at once" if M > 1 else "")},
             "neighbor_reallocations": stats["realloc"], "neighbor_capacity": st.spec.capacity,
-            "precision": cfg.solver.precision, "memory_estimate_bytes": est, "memory_available_bytes": avail,
+            "precision": cfg.solver.precision, "cg_preconditioner": st.cg_preconditioner, "memory_estimate_bytes": est, "memory_available_bytes": avail,
             "failure_snapshot": failure_files[i],
             "checkpoints": {"dir": ckpt.SUBDIR, "steps": ck_steps, "time_s": stats["ck_s"]} if mgr is not None else None,
             "resumed_from_step": ck_step if meta is not None else None,

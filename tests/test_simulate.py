@@ -15,6 +15,9 @@ import pytest
 from mpsjax import cli, config, simulate
 from mpsjax.io import read_series
 
+# the bundled still-water config runs in float32; tests validated in float64 name it
+F64 = {"solver.precision": "float64", "solver.cg_tol": 1e-8}
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIGS = os.path.join(ROOT, "configs")
 RHO_G = 1000.0 * 9.81
@@ -59,7 +62,7 @@ def test_hydrostatic_2d_at_rest_coarse(tmp_path):
     speed below 1 cm/s at the end, P1 within 3 % of rho g (0.30 - l0/2 - 0.06), nothing beyond a
     wall.  (P = 0 sits on the top row's centres, l0/2 below the lattice surface: at this resolution
     that offset alone is 4 % of rho g d; measured -3.3 % of rho g d, +0.9 % of the offset value.)"""
-    cfg = config.load(os.path.join(CONFIGS, "hydrostatic.toml"), {"l0": 0.02, "tank.fill_depth": 0.30,
+    cfg = config.load(os.path.join(CONFIGS, "hydrostatic.toml"), {"l0": 0.02, "tank.fill_depth": 0.30, **F64,
                                                                   "gauges.0.name": "G_mid", "gauges.0.x": 0.46})
     s = simulate.run(cfg, str(tmp_path), progress=False)
     assert s["status"] == "ok" and s["escaped_particles"] == 0
@@ -85,7 +88,7 @@ def test_outputs_and_summary_keys(hydrostatic_2d):
               "compile_time_s", "particle_steps_per_s", "step_time_s", "cg_iterations", "worst_cfl", "worst_residual"):
         assert k in s, k
     assert set(s["peaks"]) == {"P1", "P2"} and s["particles"]["fluid"] == 92 * 31
-    assert s["cg_iterations"]["max"] < 1000 and s["worst_residual"] <= 1e-8
+    assert s["cg_iterations"]["max"] < 1000 and s["worst_residual"] <= 1e-5  # the bundled config's float32 cg_tol
     tq = s["step_time_s"]
     assert tq["chunks"] >= 1 and 0 < tq["q25"] <= tq["median"] <= tq["q75"]
     c = config.load(str(out / "config.toml"))
@@ -173,7 +176,7 @@ def test_hydrostatic_3d(tmp_path):
     2-D at l0 = 0.02 the full source grows away after 0.8-2.4 s; see experiments/README.md.)"""
     cfg = config.load(os.path.join(CONFIGS, "hydrostatic.toml"),
                       {"dim": 3, "l0": 0.03, "tank.length": 0.3, "tank.width": 0.12, "tank.height": 0.3,
-                       "tank.fill_depth": 0.21, "solver.dt": 1e-3, "solver.density_source": "full",
+                       "tank.fill_depth": 0.21, "solver.dt": 1e-3, "solver.density_source": "full", **F64,
                        "run.end_time": 1.0, "run.settle_time": 0.2, "run.output_interval": 0.01,
                        "probes.0.position": [0.0, 0.06, 0.06], "probes.1.position": [0.0, 0.06, 0.15]})
     s = simulate.run(cfg, str(tmp_path), progress=False)
@@ -195,7 +198,7 @@ def test_neighbor_overflow_reallocates(tmp_path, monkeypatch):
 
     over = {"l0": 0.04, "tank.length": 0.4, "tank.height": 0.4, "tank.fill_depth": 0.2,
             "probes.0.position": [0.0, 0.06], "probes.1.position": [0.4, 0.1], "solver.dt": 1e-3,
-            "run.end_time": 0.05, "run.settle_time": 0.0}
+            "run.end_time": 0.05, "run.settle_time": 0.0, **F64}
     cfg = config.load(os.path.join(CONFIGS, "hydrostatic.toml"), over)
     ref = simulate.run(cfg, str(tmp_path / "ref"), progress=False)
     real = neighbors.allocate
@@ -332,7 +335,7 @@ def test_library_sets_no_jax_flag_and_float64_needs_x64():
 
     code = ("import jax, mpsjax, mpsjax.simulate\n"
             "assert not jax.config.jax_enable_x64, 'x64 turned on by import'\n"
-            "cfg = mpsjax.load('hydrostatic')\n"
+            "cfg = mpsjax.load('hydrostatic', {'solver.precision': 'float64'})\n"
             "try:\n    mpsjax.build(cfg)\nexcept mpsjax.ConfigError as e:\n    print('ERR', e)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]

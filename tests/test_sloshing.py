@@ -27,7 +27,8 @@ from mpsjax.io import read_series
 L0, DT = 0.023, 1e-3
 # the bundled still-water scene (reference tank, P1 and P2, 0.2 s relaxed start, 5 ms rows) rolled
 BASE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "hydrostatic.toml")
-ROLL = {"motion.kind": "roll", "motion.roll_amplitude": 1.0, "motion.ramp_time": 0.5, "run.progress": False}
+ROLL = {"motion.kind": "roll", "motion.roll_amplitude": 1.0, "motion.ramp_time": 0.5, "run.progress": False,
+        "solver.precision": "float64", "solver.cg_tol": 1e-8}  # validated in float64 (the bundled scene is float32)
 PROBES = {"P1": (0.0, 0.06), "P2": (0.0, 0.25)}
 
 
