@@ -7,7 +7,7 @@ t = 0 after the relaxed start), each an orbax ``CheckpointManager`` step with tw
   leading member axis (positions, velocities, pressure, which warm-starts CG, t, step, and the
   neighbour list ``nbr``: idx, count, max_cell, overflow), saved with ``ocp.args.StandardSave``,
   bit for bit;
-* ``meta``: JSON (``ocp.args.JsonSave``, format 2): per member (``members``) its steps done,
+* ``meta``: JSON (``ocp.args.JsonSave``, format 3): per member (``members``) its steps done,
   status, message, failure file, snapshot list and running statistics
   (:meth:`mpsjax.records.Record.to_json`, with ``rows`` = series rows written); the members'
   ``labels`` (a sweep's values), the neighbour spec (``Static.spec``: a resumed run rebuilds the

@@ -130,7 +130,10 @@ def _total_fn(cfg: Config, st, keys: tuple, objective: str, window, temperature:
 
 def _vg(cfg, st, keys, objective, window, temperature, remat):
     total = _total_fn(cfg, st, tuple(keys), objective, None if window is None else tuple(window), float(temperature), remat)
-    return jax.jit(jax.vmap(jax.value_and_grad(total, has_aux=True)))
+    vg = jax.value_and_grad(total, has_aux=True)
+    if simulate.member_strategy() == "map":  # a CPU: members one after another (simulate.member_strategy)
+        return jax.jit(lambda theta: jax.lax.map(vg, theta))
+    return jax.jit(jax.vmap(vg))
 
 
 def reverse(cfg: Config, keys, objective: str, values=None, *, window=None,

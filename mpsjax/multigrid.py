@@ -111,17 +111,20 @@ def build(spec: neighbors.NeighborSpec, pos, pr: Pairs, unknown, diag, off_weigh
     """The hierarchy of the operator A with A_ii = diag_i and A_ij = -off_weight_ij on the unknown
     block (rows of other particles are the identity and are left to the fine smoother).
 
-    spec: the neighbour grid (its cells are level 1); pos: (N, D) m, the positions the list was
-    built at; pr: the pair table of the operator; unknown: (N,) bool; diag: (N,) float;
-    off_weight: (N, K) float, c w_ij u_j (0 towards non-unknowns and in empty slots).
+    spec: the neighbour grid (its cells are level 1); pos: (N, D) m, the particles' positions;
+    pr: the pair table of the operator, or its neighbour indices alone ((N, K) int, the sentinel N
+    for empty slots: e.g. the restricted system of :func:`mpsjax.ppe.restrict`); unknown: (N,)
+    bool; diag: (N,) float; off_weight: (N, K) float, c w_ij u_j (0 towards non-unknowns and in
+    empty slots).
     """
+    j = pr.j if isinstance(pr, Pairs) else pr
     dim = pos.shape[1]
     ns = 3**dim
     dims = grid_dims(spec.n_cells, coarsest)
     coords = neighbors.cell_coords(spec, pos)  # (N, D) int32
     cell = coords @ jnp.asarray(neighbors.strides(dims[0]), jnp.int32)  # the list's own cell ids
     unk = unknown.astype(diag.dtype)
-    off = jnp.clip(gather(coords, pr.j) - coords[:, None, :], -1, 1)  # sentinel: weight 0 anyway
+    off = jnp.clip(gather(coords, j) - coords[:, None, :], -1, 1)  # sentinel: weight 0 anyway
     s = jnp.sum((off + 1) * jnp.asarray(neighbors.strides((3,) * dim), jnp.int32), -1)
     n1 = math.prod(dims[0])
     a = jnp.zeros((n1 * ns,), diag.dtype)

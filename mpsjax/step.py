@@ -285,25 +285,23 @@ def make_step(st: Static, axis_name=None):
             off, diag = ppe.operator_weights(pr, unknown, fw_j, ref.lap_coef, rho * params.compressibility / dt**2,
                                              empty_zero, ref.n0_lap)
             x0 = jnp.where(unknown, state.p, 0.0) if st.cg_warm_start else jnp.zeros_like(state.p)
+            # CG over the rows that may be unknown only, and the matrix's nonzero columns
+            rows = consts.rows
+            j_r, unk_r, off_r, diag_r, cols = ppe.restrict(rows, pr.j, unknown, off, diag, st.spec.lap_capacity)
+            lap_max = jnp.max(cols)
+            lap_over = (lap_max > st.spec.lap_capacity) if st.spec.lap_capacity else jnp.asarray(False)
+            matvec = ppe.matvec_of(j_r, unk_r, off_r, diag_r)
+            b, x0 = b[rows], x0[rows]
             if st.cg_preconditioner == "multigrid":
-                matvec = ppe.matvec_of(pr.j, unknown, off, diag)
-                hier = multigrid.build(st.spec, r_star, pr, unknown, diag, off)
+                hier = multigrid.build(st.spec, r_star[rows], j_r, unk_r, diag_r, off_r)
                 dims = multigrid.grid_dims(st.spec.n_cells)
                 prec = lambda r: multigrid.apply(hier, r, dims)  # noqa: E731
-                rows, lap_max, lap_over = None, jnp.int32(0), jnp.asarray(False)
-            else:  # CG over the rows that may be unknown only
-                rows = consts.rows
-                j_r, unk_r, off_r, diag_r, cols = ppe.restrict(rows, pr.j, unknown, off, diag, st.spec.lap_capacity)
-                lap_max = jnp.max(cols)
-                lap_over = (lap_max > st.spec.lap_capacity) if st.spec.lap_capacity else jnp.asarray(False)
-                matvec = ppe.matvec_of(j_r, unk_r, off_r, diag_r)
-                b, x0 = b[rows], x0[rows]
+            else:
                 prec = diag_r if st.cg_preconditioner == "jacobi" else jnp.ones_like(diag_r)
 
         with jax.named_scope("pressure_solve"):
             p, info = ppe.solve(matvec, b, x0, prec, st.cg_tol, st.cg_max_iter)
-            if rows is not None:
-                p = jnp.zeros_like(state.p).at[rows].set(p)
+            p = jnp.zeros_like(state.p).at[rows].set(p)
             p = jnp.where(unknown, p, 0.0)
             if st.clamp_negative:
                 p = jnp.maximum(p, 0.0)
