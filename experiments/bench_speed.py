@@ -6,7 +6,7 @@ config, in interleaved rounds, so that a machine whose load changes slows them a
         [--variant 'label={"solver.precision": "float32"}' ...] [--out experiments/results/bench_speed.md]
 
 DIR is a checkout of the version to compare against (e.g. ``git worktree add DIR <commit>``); its
-row runs the config as that version's defaults give it.  Reported per setting: milliseconds per
+row runs the config file as that checkout has it, with that version's defaults.  Reported per setting: milliseconds per
 step of running (compilation excluded; the median over rounds and the spread), seconds per
 simulated second, CG iterations per step, neighbour rebuilds per step, and the mean of every probe
 over the second half of the run with its difference from the reference checkout's (accuracy:
@@ -55,6 +55,15 @@ def _one(root: str, config: str, overrides: dict) -> dict:
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
+def _config_in(root: str, config: str) -> str:
+    """The config as ``root``'s checkout has it (a bundled config's defaults are part of what a
+    version is), or the given file when it is not inside this repository."""
+    path = os.path.abspath(config)
+    rel = os.path.relpath(path, ROOT)
+    other = os.path.join(root, rel)
+    return other if not rel.startswith("..") and os.path.exists(other) else path
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ref-checkout", required=True)
@@ -66,7 +75,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=os.path.join(HERE, "results", "bench_speed.md"))
     a = ap.parse_args(argv)
     common = json.loads(a.set)
-    rows = [("today (reference checkout, its defaults)", os.path.abspath(a.ref_checkout), {})]
+    ref_root = os.path.abspath(a.ref_checkout)
+    rows = [("today (reference checkout, its defaults)", ref_root, {})]
     rows.append(("this checkout, defaults", ROOT, {}))
     for v in a.variant:
         label, js = v.split("=", 1)
@@ -74,7 +84,7 @@ def main(argv=None) -> int:
     res = {k: [] for k in range(len(rows))}
     for r in range(a.rounds):
         for k, (label, root, ov) in enumerate(rows):
-            out = _one(root, os.path.abspath(a.config), {**common, **ov})
+            out = _one(root, _config_in(root, a.config), {**common, **ov})
             res[k].append(out)
             print(f"round {r + 1}: {label}: {out['run_s'] / out['steps'] * 1e3:.1f} ms/step", file=sys.stderr, flush=True)
     ref_ms = np.median([o["run_s"] / o["steps"] * 1e3 for o in res[0]])
