@@ -229,12 +229,6 @@ def _host_counts(spec: NeighborSpec, x: np.ndarray, cutoffs: tuple, chunk: int =
     return cap, counts
 
 
-def _host_maxima(spec: NeighborSpec, x: np.ndarray) -> tuple:
-    """Exact (max cell occupancy, max neighbour count within spec.cutoff) of positions ``x`` (M, D)."""
-    cap, (count,) = _host_counts(spec, x, (spec.cutoff,))
-    return cap, int(count.max(initial=0))
-
-
 def grow(spec: NeighborSpec, nl: NeighborList, factor=1.5, short_max=None, far_max=None, lap_max=None) -> NeighborSpec:
     """Return a spec with larger buffers after an overflow (host).
 
@@ -399,7 +393,7 @@ def build(spec: NeighborSpec, positions, active) -> NeighborList:
         overflow = jnp.any(near > ks) | jnp.any(count - near > k - ks)
     else:
         near = jnp.zeros_like(count)
-        idx = _compact(cand, mask, k, sentinel)
+        (idx,) = compact((cand,), mask, k, (sentinel,))
         overflow = jnp.any(count > k)
     overflow = overflow | (max_cell > cap)
     return NeighborList(idx=idx, count=count, max_cell=max_cell, overflow=overflow,
@@ -445,18 +439,7 @@ def compact(arrays: tuple, mask: jax.Array, k: int, fills: tuple) -> tuple:
     return tuple(jnp.full((n, k), f, a.dtype).at[rows, pos].set(a, mode="drop") for a, f in zip(arrays, fills))
 
 
-def _compact(cand: jax.Array, mask: jax.Array, k: int, sentinel) -> jax.Array:
-    """Move the ``mask``-ed entries of each row of ``cand`` (N, M) to the front.
 
-    Returns ``(N, k)`` int32, valid entries first (in original order), padded
-    with ``sentinel``; entries beyond ``k`` are dropped.
-    """
-    n = cand.shape[0]
-    pos = jnp.cumsum(mask, axis=1, dtype=jnp.int32) - 1
-    pos = jnp.where(mask, pos, k)  # invalid -> out of bounds -> dropped
-    rows = jnp.arange(n, dtype=jnp.int32)[:, None]
-    out = jnp.full((n, k), sentinel, dtype=jnp.int32)
-    return out.at[rows, pos].set(cand, mode="drop")
 
 
 def short(spec: NeighborSpec, idx):

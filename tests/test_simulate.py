@@ -88,7 +88,7 @@ def test_outputs_and_summary_keys(hydrostatic_2d):
               "compile_time_s", "particle_steps_per_s", "step_time_s", "cg_iterations", "worst_cfl", "worst_residual"):
         assert k in s, k
     assert set(s["peaks"]) == {"P1", "P2"} and s["particles"]["fluid"] == 92 * 31
-    assert s["cg_iterations"]["max"] < 1000 and s["worst_residual"] <= 1e-5  # the bundled config's float32 cg_tol
+    assert s["cg_iterations"]["max"] < 1000 and s["worst_residual"] <= 1e-6  # the bundled config's float32 cg_tol
     tq = s["step_time_s"]
     assert tq["chunks"] >= 1 and 0 < tq["q25"] <= tq["median"] <= tq["q75"]
     c = config.load(str(out / "config.toml"))
