@@ -439,9 +439,6 @@ def compact(arrays: tuple, mask: jax.Array, k: int, fills: tuple) -> tuple:
     return tuple(jnp.full((n, k), f, a.dtype).at[rows, pos].set(a, mode="drop") for a, f in zip(arrays, fills))
 
 
-
-
-
 def short(spec: NeighborSpec, idx):
     """The short section of a list's table idx (N, K): (N, Ks) (the whole table without a short
     list)."""
