@@ -62,6 +62,11 @@ def head(pr: Pairs, k: int) -> Pairs:
                  pr.w_lap[:, :k])
 
 
+def differences(pr: Pairs, u):
+    """The pair differences u_j - u_i of a vector field u (N, D), one (N, K) array per axis (a tuple)."""
+    return tuple(gather(u[:, d], pr.j) - u[:, d, None] for d in range(u.shape[1]))
+
+
 def dot_rij(pr: Pairs, v):
     """(N, K) sum_d v_d r_ij,d for a tuple v of D arrays (N, K)."""
     out = v[0] * pr.rij[0]
@@ -89,8 +94,7 @@ def surface_vector(pr: Pairs, dim: int, n0: float):
 
 def divergence(pr: Pairs, u, dim: int, n0: float):
     """<div u>_i = (D / n0) sum_j (u_j - u_i) . r_ij / r_ij^2 W. u: (N, D), m/s. Returns (N,), 1/s."""
-    du = tuple(gather(u[:, d], pr.j) - u[:, d, None] for d in range(u.shape[1]))
-    return (dim / n0) * jnp.sum(dot_rij(pr, du) / pr.r2 * pr.w_nd, axis=1)
+    return (dim / n0) * jnp.sum(dot_rij(pr, differences(pr, u)) / pr.r2 * pr.w_nd, axis=1)
 
 
 def laplacian(pr: Pairs, phi, coef: float, mask_j=None):
@@ -100,8 +104,7 @@ def laplacian(pr: Pairs, phi, coef: float, mask_j=None):
     """
     w = pr.w_lap if mask_j is None else pr.w_lap * mask_j
     if phi.ndim == 2:
-        return coef * jnp.stack([jnp.sum(w * (gather(phi[:, d], pr.j) - phi[:, d, None]), axis=1)
-                                 for d in range(phi.shape[1])], axis=1)
+        return coef * jnp.stack([jnp.sum(w * d, axis=1) for d in differences(pr, phi)], axis=1)
     return coef * jnp.sum(w * (gather(phi, pr.j) - phi[:, None]), axis=1)
 
 

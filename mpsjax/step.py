@@ -163,8 +163,7 @@ def collide(pr: ops.Pairs, u, r, fluid, solid_j, dist_min: float, restitution: f
     approaching exchange normal momentum with restitution e.  Fluid pairs have equal mass (each
     takes half the impulse); solids are infinitely heavy.  u, r: (N, D). Returns (u, r)."""
     dist = jnp.sqrt(pr.r2)
-    rel = tuple(ops.gather(u[:, d], pr.j) - u[:, d, None] for d in range(u.shape[1]))
-    vn = -ops.dot_rij(pr, rel) / dist  # > 0: approaching
+    vn = -ops.dot_rij(pr, ops.differences(pr, u)) / dist  # > 0: approaching
     close = pr.valid & (dist < dist_min) & (vn > 0) & fluid[:, None]
     share = jnp.where(solid_j, 1.0, 0.5)
     du = -ops.sum_rij(pr, (1.0 + restitution) * share * vn * close / dist)
