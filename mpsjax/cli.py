@@ -58,9 +58,19 @@ def _parser() -> argparse.ArgumentParser:
                             "core, at most one per member; 1: all members vmapped on one device)")
 
     def objective_args(q):
-        q.add_argument("--objective", default="peak:P1", help="peak:PROBE, mean:PROBE, force:left or force:right")
+        q.add_argument("--objective", default="peak:P1",
+                       help="peak:PROBE, cyclepeak:PROBE, combined:W1*PROBE1+W2*PROBE2, mean:PROBE, force:left or force:right")
         q.add_argument("--temperature", type=float, default=None, help="smooth-max temperature, Pa (default 50)")
         q.add_argument("--window", default=None, metavar="T0,T1", help="time window, s (default run.peak_after, run.end_time)")
+        q.add_argument("--estimator", default="exact", help="exact (forward/reverse mode of the whole run), smoothed "
+                       "(slope of the Gaussian-smoothed objective from antithetic pairs), windowed (tangents restarted "
+                       "every --window-s); see docs/design.md")
+        q.add_argument("--sigma", type=float, default=None, help="smoothed: smoothing width, parameter units "
+                       "(default a tenth of the value, or of the bounds' range for optimize)")
+        q.add_argument("--pairs", type=int, default=None, help="smoothed: antithetic pairs per point (default 4)")
+        q.add_argument("--seeds", default=None, help="realisations (run.seed): a count N (1..N) or s1,s2,...; smoothed: "
+                       "one per pair (default 1..pairs); exact, windowed: averaged (default the config's seed)")
+        q.add_argument("--window-s", type=float, default=None, help="windowed: window length, s (default 0.5)")
 
     r = sub.add_parser("run", help="run a config")
     common(r, True)
@@ -73,6 +83,8 @@ def _parser() -> argparse.ArgumentParser:
     folder_args(sw)
     sw.add_argument("--param", required=True, help="traced key, e.g. baffles.0.height")
     sw.add_argument("--values", required=True, help="start:stop:count or v1,v2,...")
+    sw.add_argument("--seeds", default=None, help="realisations per value (run.seed): a count N (seeds 1..N) or s1,s2,...; "
+                                                  "members are every value with every seed")
     sw.add_argument("--batch", type=int, default=None, help="members per compiled call (default: what memory allows)")
     sw.add_argument("--distributed", action="store_true", help="call jax.distributed.initialize() first (several processes)")
     cpu_devices_arg(sw)
@@ -122,7 +134,9 @@ def cpu_device_count(asked: int, members: int, cores: int | None = None) -> int:
 def _member_count(args, extra) -> int:
     """Members of a sweep (--values) or an optimisation (--starts), from the validated arguments."""
     if args.cmd == "sweep":
-        return len(extra["values"]) if isinstance(extra, dict) and "values" in extra else 1
+        if not (isinstance(extra, dict) and "values" in extra):
+            return 1
+        return len(extra["values"]) * len(extra.get("seeds") or [0])
     if isinstance(extra, dict) and "starts" in extra:
         return len(extra["starts"])
     return 1
@@ -218,6 +232,25 @@ def _run(args, cfg) -> int:
     return 0
 
 
+def parse_seeds(cfg, text: str) -> list[int]:
+    """'N' -> seeds 1..N; 's1,s2,...' -> those (distinct whole numbers in run.seed's range);
+    ConfigError naming --seeds otherwise."""
+    from .traced import member_configs
+
+    t = text.strip()
+    try:
+        seeds = list(range(1, int(t) + 1)) if t.isdigit() else [int(v) for v in t.split(",") if v.strip()]
+    except ValueError:
+        seeds = []
+    if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+        raise ConfigError("--seeds", text, "must be a count N >= 1 (seeds 1..N) or distinct whole numbers >= 0, s1,s2,...")
+    try:
+        member_configs(cfg, "run.seed", seeds)
+    except ConfigError as e:
+        raise ConfigError("--seeds", text, str(e)) from None
+    return seeds
+
+
 def _check_design_args(args, cfg) -> dict:
     """Validate sweep/grad/optimize arguments before jax is imported (ConfigError naming them)."""
     from . import objectives
@@ -234,10 +267,11 @@ def _check_design_args(args, cfg) -> dict:
     if args.cmd == "sweep":
         extra["values"] = parse_values(args.values)
         member_configs(cfg, keys[0], extra["values"])
+        extra["seeds"] = None if args.seeds is None else parse_seeds(cfg, args.seeds)
         if args.batch is not None and args.batch < 1:
             raise ConfigError("--batch", args.batch, "must be >= 1")
         return extra
-    objectives.parse(cfg, args.objective)
+    obj = objectives.parse(cfg, args.objective)
     if args.temperature is not None and not args.temperature > 0:
         raise ConfigError("--temperature", args.temperature, "must be > 0 (Pa)")
     extra["temperature"] = args.temperature if args.temperature is not None else objectives.DEFAULT_TEMPERATURE
@@ -248,9 +282,25 @@ def _check_design_args(args, cfg) -> dict:
                 raise ValueError
         except ValueError:
             raise ConfigError("--window", args.window, "must be 'T0,T1' (seconds)") from None
-        extra["window"] = objectives.window_of(cfg, w)
+        extra["window"] = objectives.window_of(cfg, w, obj)
     else:
+        objectives.window_of(cfg, None, obj)  # the default window must hold what the objective reads
         extra["window"] = None
+    from . import estimators
+
+    extra["seeds_list"] = None if args.seeds is None else parse_seeds(cfg, args.seeds)
+    pairs = args.pairs
+    if args.estimator == "smoothed" and pairs is None:
+        pairs = len(extra["seeds_list"]) if extra["seeds_list"] else estimators.DEFAULT_PAIRS
+    estimators.check_options(args.estimator, sigma=args.sigma, pairs=pairs, window_s=args.window_s,
+                             seeds=extra["seeds_list"], mode=getattr(args, "mode", "forward"))
+    for opt, v, only in (("--sigma", args.sigma, "smoothed"), ("--pairs", args.pairs, "smoothed"),
+                         ("--window-s", args.window_s, "windowed")):
+        if v is not None and args.estimator != only:
+            raise ConfigError(opt, v, f"applies to --estimator {only} only (not {args.estimator})")
+    extra["pairs"] = pairs or estimators.DEFAULT_PAIRS
+    if args.cmd == "grad" and len(keys) > 1 and args.estimator != "exact":
+        raise ConfigError("--param", keys, f"--estimator {args.estimator} takes one --param (exact takes several)")
     if args.cmd == "grad" and args.fd is not None and not args.fd > 0:
         raise ConfigError("--fd", args.fd, "must be > 0 (parameter units)")
     if args.cmd == "optimize":
@@ -270,7 +320,7 @@ def _design(args, cfg, extra) -> int:
     if args.cmd == "sweep":
         from . import plot, sweep
 
-        res = sweep.sweep(cfg, args.param, extra["values"], args.out, batch=args.batch, resume=args.resume,
+        res = sweep.sweep(cfg, args.param, extra["values"], args.out, batch=args.batch, resume=args.resume, seeds=extra["seeds"],
                           overwrite=args.overwrite, progress=_progress(args, cfg))
         import jax
 
@@ -281,21 +331,41 @@ def _design(args, cfg, extra) -> int:
               file=sys.stderr)
         for m in res["members"]:
             if m["status"] != "ok":
-                print(f"mpsjax: {args.param} = {m['value']:g}: {m['message']}", file=sys.stderr)
+                seed = f" (seed {m['seed']})" if "seed" in m else ""
+                print(f"mpsjax: {args.param} = {m['value']:g}{seed}: {m['message']}", file=sys.stderr)
         return 3 if res["failed"] else 0
     if args.cmd == "grad":
         from . import gradients
 
+        from . import estimators, problem
+
         t0 = time.perf_counter()
         kw = dict(window=extra["window"], temperature=extra["temperature"])
-        if args.mode == "forward":
-            r = gradients.forward(cfg, args.param, args.objective, progress=_progress(args, cfg), **kw)[0]
-        else:
-            r = gradients.reverse(cfg, args.param, args.objective, remat=args.remat, **kw)[0]
         one = len(args.param) == 1
-        out = {"param": args.param[0] if one else args.param, "objective": args.objective, "mode": args.mode,
-               "at": r["values"][0] if one else r["values"], "value": r["value"], "grad": r["grad"][0] if one else r["grad"],
-               "temperature": extra["temperature"], "window": extra["window"], "status": r["status"], "message": r["message"]}
+        if one:
+            at = float(problem.get_param(problem.params_of(cfg), args.param[0]))
+            r = estimators.estimate(cfg, args.param[0], args.objective, [at], args.estimator, sigma=args.sigma,
+                                    pairs=extra["pairs"], seeds=extra["seeds_list"],
+                                    window_s=args.window_s or estimators.DEFAULT_WINDOW_S, mode=args.mode,
+                                    progress=_progress(args, cfg), **kw)[0]
+            out = {"param": args.param[0], "objective": args.objective, **{k: v for k, v in r.items() if k != "samples"},
+                   "temperature": extra["temperature"], "window": extra["window"], "samples": r.get("samples")}
+        else:  # exact, several parameters at once (one realisation)
+            if args.mode == "forward":
+                r = gradients.forward(cfg, args.param, args.objective, progress=_progress(args, cfg), **kw)[0]
+            else:
+                r = gradients.reverse(cfg, args.param, args.objective, remat=args.remat, **kw)[0]
+            horizon = cfg.run.settle_time + cfg.run.end_time
+            out = {"param": args.param, "objective": args.objective, "estimator": "exact", "mode": args.mode,
+                   "at": r["values"], "value": r["value"], "grad": r["grad"], "stderr": None,
+                   "stderr_note": "one realisation: a standard error needs one --param and two or more --seeds",
+                   "cost_forward_runs": 1 + estimators.TANGENT_COST * (len(args.param) if args.mode == "forward" else 1),
+                   "warnings": [] if horizon <= estimators.EXACT_HORIZON_S else [
+                       f"exact: tangents carried over {horizon:g} s, past the {estimators.EXACT_HORIZON_S:g} s within "
+                       "which exact gradients were shown to hold (use --estimator smoothed)"],
+                   "temperature": extra["temperature"], "window": extra["window"], "status": r["status"], "message": r["message"]}
+        for w in out.get("warnings") or []:
+            print(f"mpsjax: warning: {w}", file=sys.stderr)
         if args.fd is not None:
             fd = gradients.finite_difference(cfg, args.param[0], args.objective, args.fd, **kw)
             out["fd"], out["fd_h"] = fd["fd"], args.fd
@@ -306,12 +376,14 @@ def _design(args, cfg, extra) -> int:
 
     res = optimize.optimize(cfg, args.param, args.objective, extra["bounds"], extra["starts"], iters=args.iters, lr=args.lr,
                             window=extra["window"], temperature=extra["temperature"], out_dir=args.out,
-                            progress=cfg.run.progress)
+                            progress=cfg.run.progress, estimator=args.estimator, sigma=args.sigma, pairs=extra["pairs"],
+                            seeds=extra["seeds_list"], window_s=args.window_s)
     if args.out is not None:
         import os
 
         plot.optimizer_history(res, os.path.join(args.out, "history.png"))
-    print(json.dumps({"best": res["best"], "final": res["final"], "wall_s": res["wall_s"]}))
+    print(json.dumps({"best": res["best"], "final": res["final"], "estimator": res["estimator"],
+                      "cost_forward_runs": res["cost_forward_runs"], "warnings": res["warnings"], "wall_s": res["wall_s"]}))
     return 0 if res["best"] is not None else 3
 
 

@@ -128,6 +128,8 @@ SECTIONS: dict[str, dict[str, F]] = {
         "checkpoint_every": _num("float", 0.0, "simulated time between checkpoints (DIR/checkpoints, for --resume), s, taken at the first chunk boundary past each multiple (0: every 100 output intervals); one is also taken at the end", lo=0.0, hi=1e4),
         "checkpoint_wall": _num("float", 0.0, "also a checkpoint at the first chunk boundary after this much wall time since the last one, s (0: off)", lo=0.0, hi=1e6),
         "checkpoint_keep": _num("int", 3, "checkpoints kept (older ones are deleted; 0: no checkpoints, so no --resume)", lo=0, hi=1000),
+        "seed": _num("int", 0, "microscopic realisation: a seed > 0 moves every fluid particle of the initial lattice by a seeded uniform jitter of run.jitter l0 per coordinate before the relaxed start (the same seed reproduces a run bitwise; another seed is another realisation of the same design); 0: the unperturbed lattice", lo=0, hi=16777215),
+        "jitter": _num("float", 1e-3, "amplitude of the seeded lattice jitter (run.seed > 0), in l0", lo=0.0, hi=0.1),
         "memory_limit": _num("float", 0.0, "memory the run may use, GB: a run whose estimated working set is larger is refused before compiling (0: the device's free memory, or the host's available memory on CPU)", lo=0.0, hi=1e6),
     },
 }

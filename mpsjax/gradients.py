@@ -74,7 +74,7 @@ _GROWN: dict = {}  # config -> its Problem with the neighbour spec as last regro
 # iterations then re-allocate once, not in every iteration)
 
 
-def _run(cfg: Config, params_b, **kw):
+def design_run(cfg: Config, params_b, **kw):
     """run_batch of the per-step objective arrays, with the scene built once per config."""
     prob = _GROWN.get(cfg) or problem_mod.build(cfg)
     run = simulate.run_batch(cfg, params_b, None, saveat=OBJECTIVE_SAVE, problem=prob, **kw)
@@ -84,17 +84,23 @@ def _run(cfg: Config, params_b, **kw):
 
 
 def forward(cfg: Config, keys, objective: str, values=None, *, window=None,
-            temperature: float = objectives.DEFAULT_TEMPERATURE, devices=None, progress: bool = False) -> list[dict]:
+            temperature: float = objectives.DEFAULT_TEMPERATURE, devices=None, progress: bool = False,
+            seeds=None, tangent_restart: int = 0) -> list[dict]:
     """Forward-mode value and gradient for each member (a row of values (M, K); default the
-    config's).  Returns one dict per member: value, grad (K,), status, message, steps."""
+    config's).  seeds: each member's run.seed (M,) (default the config's); tangent_restart: the
+    fluid's tangents restart at zero every this many steps (the windowed estimator,
+    :mod:`mpsjax.estimators`; 0: the exact derivative).  Returns one dict per member: value,
+    grad (K,), status, message, steps."""
     for k in keys:
         traced_key(cfg, k)
     obj = objectives.parse(cfg, objective)
-    objectives.window_of(cfg, window)
+    objectives.window_of(cfg, window, obj)
     params_b, values = member_params(cfg, keys, values)
     M = values.shape[0]
-    run = _run(cfg, params_b, tangents=directions(cfg, keys, M), devices=devices, progress=progress,
-               desc="forward-mode gradient")
+    if seeds is not None:
+        params_b = params_b._replace(seed=jnp.asarray(np.asarray(seeds, float), params_b.seed.dtype))
+    run = design_run(cfg, params_b, tangents=directions(cfg, keys, M), devices=devices, progress=progress,
+               desc="forward-mode gradient", tangent_restart=tangent_restart)
     out = []
     for i in range(M):
         pr, wf = run.steps["probes"][i], run.steps["wall_force"][i]
@@ -144,8 +150,7 @@ def reverse(cfg: Config, keys, objective: str, values=None, *, window=None,
         raise ConfigError("--remat", remat, f"must be one of {REMAT}")
     for k in keys:
         traced_key(cfg, k)
-    objectives.parse(cfg, objective)
-    objectives.window_of(cfg, window)
+    objectives.window_of(cfg, window, objectives.parse(cfg, objective))
     _, values = member_params(cfg, keys, values)
     st = problem_mod.split(cfg)[0]
     theta = jnp.asarray(values, jnp.float64 if cfg.solver.precision == "float64" else jnp.float32)
@@ -191,7 +196,7 @@ def finite_difference(cfg: Config, key: str, objective: str, h: float, *, window
     vals = [v0 - h, v0 + h]
     member_configs(cfg, key, vals)
     params_b, _ = member_params(cfg, [key], np.array(vals)[:, None])
-    run = _run(cfg, params_b, progress=False)
+    run = design_run(cfg, params_b, progress=False)
     J = [float(objectives.evaluate(obj, cfg, run.steps["probes"][i], run.steps["wall_force"][i], window, temperature))
          for i in (0, 1)]
     return {"value_minus": J[0], "value_plus": J[1], "fd": (J[1] - J[0]) / (2 * h), "h": h, "status": run.status}

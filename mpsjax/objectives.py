@@ -1,22 +1,34 @@
 """Design objectives computed from per-step observables, in ``jax.numpy`` (differentiable; they
 also take NumPy arrays).
 
-* ``peak:NAME`` — the smooth peak of probe NAME over a time window.  The per-step probe pressure
-  is first box-filtered over each output interval (``run.output_interval``, as ``series.csv`` and
-  the reported peaks are), then reduced by the *log-mean-exp* smooth maximum
+The probe objectives read the probe pressure box-filtered over each output interval
+(``run.output_interval``), as ``series.csv`` and the reported peaks do, so that they can also be
+computed afterwards from a run's or a sweep member's series (:func:`evaluate_rows`).
+
+* ``peak:NAME`` — the smooth peak of probe NAME over a time window, by the *log-mean-exp* smooth
+  maximum
 
       smax_tau(x) = tau log( (1/R) sum_k exp(x_k / tau) ),      max(x) - tau log R <= smax <= max(x),
 
   over the R rows whose mid-time lies in the window.  tau (Pa) is the temperature: as tau -> 0 it
   tends to the true (filtered) maximum, the ``peak_NAME`` column of a sweep; a larger tau averages
   over more of the highest rows and gives a smoother landscape (the derivative is a softmax-weighted
-  mean of the rows' derivatives).  Default tau = 50 Pa (about 2 % of the Case 1 peak).
+  mean of the rows' derivatives).  Default tau = 50 Pa (about 2 % of the Case 1 peak).  One run's
+  raw peak is one impact: a random variable at the particle scale.
+* ``cyclepeak:NAME`` — the mean over forcing cycles of each cycle's smooth peak: cycle k spans
+  [k T, (k + 1) T), T = 2 pi / motion.frequency, and the cycles that lie wholly inside the window
+  count.  Its default window starts after :data:`SKIP_CYCLES` cycles (the start-up transient of an
+  impulsive start; ``--window`` moves it).  A mean of several impacts: steadier than ``peak:``.
+* ``combined:W1*NAME1+W2*NAME2`` — a weighted sum of the probes' ``cyclepeak`` values (weights
+  default 1: ``combined:P1+P2``).  To weigh each probe by the unbaffled tank's value, give its
+  inverse as the weight.
 * ``force:left`` / ``force:right`` — the time mean over the window of the pressure force on the tank
   face x = 0 / x = L (N per m of width in 2-D, N in 3-D; outward positive).
 * ``mean:NAME`` — the time mean of probe NAME over the window (Pa).
 
-The window is [run.peak_after, run.end_time] unless given.  JAX is imported on first use, so
-that parsing an objective (the command line's checks) does not start it.
+The window is [run.peak_after, run.end_time] unless given (``cyclepeak``/``combined``: from
+SKIP_CYCLES periods, if later).  JAX is imported on first use, so that parsing an objective (the
+command line's checks) does not start it.
 """
 from __future__ import annotations
 
@@ -30,28 +42,64 @@ from .config import Config, ConfigError
 DEFAULT_TEMPERATURE = 50.0  # Pa
 
 
+SKIP_CYCLES = 2  # forcing cycles left out of cyclepeak/combined by default (the start-up transient)
+KINDS = ("peak", "cyclepeak", "combined", "mean", "force")
+
+
 class Objective(NamedTuple):
-    """A parsed objective: kind ('peak', 'mean', 'force'), index (probe or face), text, units."""
+    """A parsed objective: kind (one of KINDS), index (probe or face; combined: -1), text, unit,
+    weights ((P,) per probe; combined only, else None)."""
 
     kind: str
     index: int
     text: str
     unit: str
+    weights: tuple | None = None
+
+
+def _bad(spec: str, why: str) -> ConfigError:
+    return ConfigError("--objective", spec, why)
 
 
 def parse(cfg: Config, spec: str) -> Objective:
-    """'peak:P1', 'mean:P2', 'force:left' or 'force:right' -> Objective (ConfigError otherwise)."""
+    """'peak:P1', 'cyclepeak:P1', 'combined:P1+0.5*P2', 'mean:P2', 'force:left' or 'force:right'
+    -> Objective (ConfigError naming --objective otherwise)."""
     names = [p.name for p in cfg.probes]
     kind, _, arg = spec.partition(":")
-    if kind in ("peak", "mean"):
+    need = f"probe must be one of {names}" if names else "the config has no [[probes]]"
+    if kind in ("cyclepeak", "combined") and (cfg.motion.kind == "none" or cfg.motion.frequency <= 0):
+        raise _bad(spec, f"{kind} needs a periodic motion (motion.kind != 'none', motion.frequency > 0) to define cycles")
+    if kind in ("peak", "mean", "cyclepeak"):
         if arg not in names:
-            raise ConfigError("--objective", spec, f"probe must be one of {names}" if names else "the config has no [[probes]]")
+            raise _bad(spec, need)
         return Objective(kind, names.index(arg), spec, "Pa")
+    if kind == "combined":
+        w = [0.0] * len(names)
+        terms = [t.strip() for t in arg.split("+")]
+        if not arg or not all(terms):
+            raise _bad(spec, "must be combined:W1*PROBE1+W2*PROBE2 (weights optional, e.g. combined:P1+P2)")
+        for t in terms:
+            c, _, n = t.rpartition("*")
+            if n not in names:
+                raise _bad(spec, f"{n!r}: {need}")
+            try:
+                c = float(c) if c else 1.0
+            except ValueError:
+                raise _bad(spec, f"weight {c!r} is not a number") from None
+            if not (math.isfinite(c) and c > 0):
+                raise _bad(spec, f"weight {c!r} must be a finite number > 0")
+            w[names.index(n)] += c
+        return Objective(kind, -1, spec, "Pa", tuple(w))
     if kind == "force":
         if arg not in ("left", "right"):
-            raise ConfigError("--objective", spec, "force face must be 'left' (x = 0) or 'right' (x = L)")
+            raise _bad(spec, "force face must be 'left' (x = 0) or 'right' (x = L)")
         return Objective(kind, 0 if arg == "left" else 1, spec, "N/m" if cfg.dim == 2 else "N")
-    raise ConfigError("--objective", spec, "must be peak:PROBE, mean:PROBE, force:left or force:right")
+    raise _bad(spec, "must be peak:PROBE, cyclepeak:PROBE, combined:W1*PROBE1+W2*PROBE2, mean:PROBE, force:left or force:right")
+
+
+def period(cfg: Config) -> float:
+    """The forcing period T = 2 pi / motion.frequency, s."""
+    return 2 * math.pi / cfg.motion.frequency
 
 
 def smooth_max(x, temperature, mask=None):
@@ -86,12 +134,67 @@ def interval_means(values, m: int):
     return jnp.sum(v.reshape((R, m) + values.shape[1:]), axis=1) / jnp.asarray(counts).reshape((R,) + (1,) * (values.ndim - 1))
 
 
-def window_of(cfg: Config, window=None) -> tuple[float, float]:
-    """The objective's window (s): given, or [run.peak_after, run.end_time]; checked."""
-    a, b = window if window is not None else (cfg.run.peak_after, cfg.run.end_time)
+def window_of(cfg: Config, window=None, obj: Objective | None = None) -> tuple[float, float]:
+    """The objective's window (s): given, or [run.peak_after, run.end_time] (cyclepeak and
+    combined: from SKIP_CYCLES forcing periods, if later); checked.  A cycle objective's window
+    must hold a whole cycle."""
+    if window is None:
+        a, b = cfg.run.peak_after, cfg.run.end_time
+        if obj is not None and obj.kind in ("cyclepeak", "combined"):
+            a = max(a, SKIP_CYCLES * period(cfg))
+    else:
+        a, b = window
+    where = "--window" if window is not None else "run.end_time"
     if not (0 <= a < b <= cfg.run.end_time + 1e-12):
-        raise ConfigError("--window", f"{a},{b}", f"must satisfy 0 <= start < end <= run.end_time = {cfg.run.end_time:g}")
+        raise ConfigError(where, f"{a:g},{b:g}", f"must satisfy 0 <= start < end <= run.end_time = {cfg.run.end_time:g}")
+    if obj is not None and obj.kind in ("cyclepeak", "combined") and not cycles(cfg, (a, b)):
+        T = period(cfg)
+        raise ConfigError(where, f"{a:g},{b:g}", f"holds no whole forcing cycle (T = {T:.4g} s, the first "
+                                                 f"{SKIP_CYCLES} left out by default): lengthen the run or widen the window")
     return float(a), float(b)
+
+
+def cycles(cfg: Config, window) -> list[tuple[float, float]]:
+    """The forcing cycles [k T, (k + 1) T) that lie wholly inside window (a, b), s."""
+    T = period(cfg)
+    a, b = window
+    k0, k1 = math.ceil(a / T - 1e-9), math.floor(b / T + 1e-9)
+    return [(k * T, (k + 1) * T) for k in range(k0, k1)]
+
+
+def row_times(cfg: Config, S: int) -> np.ndarray:
+    """Mid-times (R,) s of the output intervals of S steps (the ``time`` column of series.csv)."""
+    dt = cfg.solver.dt
+    m = max(1, int(round(cfg.run.output_interval / dt)))
+    return np.array([(k * m + min((k + 1) * m, S)) / 2 * dt for k in range(math.ceil(S / m))])
+
+
+def evaluate_rows(obj: Objective, cfg: Config, rows, t_mid, window=None, temperature: float = DEFAULT_TEMPERATURE):
+    """A probe objective (peak, cyclepeak, combined, mean) from output-interval rows (R, P) Pa
+    with mid-times t_mid (R,) s: the series.csv columns of the probes.  Differentiable in rows."""
+    import jax.numpy as jnp
+
+    rows, t_mid = jnp.asarray(rows), np.asarray(t_mid, float)
+    a, b = window_of(cfg, window, obj)
+
+    def smax(x, lo, hi):
+        mask = (t_mid >= lo) & (t_mid <= hi) if hi >= b else (t_mid >= lo) & (t_mid < hi)
+        if not mask.any():
+            raise ConfigError("--window", f"{lo:g},{hi:g}", "holds no output interval: widen it")
+        return smooth_max(x, temperature, mask)
+
+    if obj.kind == "peak":
+        return smax(rows[:, obj.index], a, b)
+    if obj.kind == "mean":
+        mask = (t_mid >= a) & (t_mid <= b)
+        return jnp.sum(jnp.where(mask, rows[:, obj.index], 0.0)) / max(int(mask.sum()), 1)
+    cyc = cycles(cfg, (a, b))
+    per = lambda i: sum(smax(rows[:, i], lo, hi) for lo, hi in cyc) / len(cyc)  # noqa: E731
+    if obj.kind == "cyclepeak":
+        return per(obj.index)
+    if obj.kind == "combined":
+        return sum(w * per(i) for i, w in enumerate(obj.weights) if w)
+    raise ConfigError("--objective", obj.text, "is not a probe objective (force: needs the per-step wall force)")
 
 
 def evaluate(obj: Objective, cfg: Config, probes, wall_force, window=None, temperature: float = DEFAULT_TEMPERATURE):
@@ -100,16 +203,11 @@ def evaluate(obj: Objective, cfg: Config, probes, wall_force, window=None, tempe
     import jax.numpy as jnp
 
     dt = cfg.solver.dt
-    a, b = window_of(cfg, window)
-    if obj.kind == "peak":
+    if obj.kind in ("peak", "cyclepeak", "combined"):
         m = max(1, int(round(cfg.run.output_interval / dt)))
-        rows = interval_means(jnp.asarray(probes)[:, obj.index], m)
         S = probes.shape[0]
-        t_mid = np.array([(k * m + min((k + 1) * m, S)) / 2 * dt for k in range(rows.shape[0])])
-        mask = (t_mid >= a) & (t_mid <= b)
-        if not mask.any():
-            raise ConfigError("--window", f"{a},{b}", "holds no output interval: widen it")
-        return smooth_max(rows, temperature, mask)
+        return evaluate_rows(obj, cfg, interval_means(jnp.asarray(probes), m), row_times(cfg, S), window, temperature)
+    a, b = window_of(cfg, window, obj)
     x = jnp.asarray(probes)[:, obj.index] if obj.kind == "mean" else jnp.asarray(wall_force)[:, obj.index]
     t = (1 + np.arange(x.shape[0])) * dt
     mask = (t >= a) & (t <= b)

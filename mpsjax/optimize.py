@@ -1,9 +1,11 @@
 """Gradient-based placement: minimise an objective over one traced parameter within bounds.
 
 Projected Adam (``optax.adam`` then ``optax.projections.projection_box`` onto [lo, hi]) from
-several starting values at once: every iteration evaluates all starts in one vmapped simulation
-with forward-mode derivatives (:func:`mpsjax.gradients.forward`), so a 3-start optimisation costs
-one batched run per iteration.  A start whose run goes unstable keeps its place (zero step) and is
+several starting values at once: every iteration evaluates all starts in one batched simulation
+with the chosen gradient estimator (:mod:`mpsjax.estimators`: ``exact`` forward mode,
+``smoothed`` antithetic pairs around each start, ``windowed`` restarted tangents), so a 3-start
+optimisation costs one batched run per iteration; its cost in forward-run equivalents is
+counted and reported.  A start whose run goes unstable keeps its place (zero step) and is
 marked in the history.  The answer is the best point evaluated by any start.
 
 Outputs (``out_dir``): ``history.csv`` (iteration, start, parameter, objective, gradient, status),
@@ -12,12 +14,13 @@ Outputs (``out_dir``): ``history.csv`` (iteration, start, parameter, objective, 
 from __future__ import annotations
 
 import os
+import sys
 import time
 
 import numpy as np
 import optax
 
-from . import gradients, io, objectives
+from . import io, objectives
 from .config import Config, ConfigError, to_toml
 from .traced import member_configs
 
@@ -55,11 +58,21 @@ def parse_starts(text: str, bounds: tuple[float, float]):
 
 def optimize(cfg: Config, key: str, objective: str, bounds: tuple[float, float], starts=3, *, iters: int = 15,
              lr: float | None = None, window=None, temperature: float = objectives.DEFAULT_TEMPERATURE,
-             out_dir: str | None = None, progress: bool = False) -> dict:
+             out_dir: str | None = None, progress: bool = False, estimator: str = "exact", sigma: float | None = None,
+             pairs: int | None = None, seeds=None, window_s: float | None = None) -> dict:
     """Minimise ``objective`` over traced ``key`` in ``bounds`` from ``starts`` (a count, spread
     evenly inside the bounds, or a list of values).  lr: Adam's step (default (hi - lo) / 10, in
-    the parameter's unit).  Returns {'best': {'value', 'param'}, 'history': [rows], 'final': [...]}."""
+    the parameter's unit); estimator and its options: :func:`mpsjax.estimators.estimate` (sigma
+    defaults to a tenth of the bounds' range).  Returns {'best': {'value', 'param'}, 'history':
+    [rows], 'final': [...], 'cost_forward_runs', 'warnings'}."""
+    from . import estimators
+
     lo, hi = bounds
+    estimators.check_options(estimator, sigma=sigma, pairs=pairs, window_s=window_s, seeds=seeds)
+    if estimator == "smoothed" and sigma is None:
+        sigma = estimators.default_sigma(lo, hi)
+    opts = dict(sigma=sigma, pairs=pairs or estimators.DEFAULT_PAIRS, seeds=seeds,
+                window_s=window_s or estimators.DEFAULT_WINDOW_S)
     member_configs(cfg, key, [lo, hi])  # the bounds themselves must be valid configs
     if isinstance(starts, (int, np.integer)):
         if starts < 1:
@@ -74,24 +87,33 @@ def optimize(cfg: Config, key: str, objective: str, bounds: tuple[float, float],
     lr = (hi - lo) / 10 if lr is None else lr
     opt = optax.adam(lr)
     state = opt.init(x)
-    history, wall0 = [], time.perf_counter()
+    history, wall0, cost, warnings = [], time.perf_counter(), 0.0, []
     for it in range(iters + 1):  # the last evaluation is of the final point (no step after it)
-        res = gradients.forward(cfg, [key], objective, x[:, None], window=window, temperature=temperature)
-        g = np.array([r["grad"][0] if r["status"] == "ok" else 0.0 for r in res])
+        res = estimators.estimate(cfg, key, objective, x, estimator, window=window, temperature=temperature, **opts)
+        g = np.array([r["grad"] if r["status"] == "ok" else 0.0 for r in res])
+        cost += sum(r["cost_forward_runs"] for r in res)
+        for w in res[0]["warnings"]:
+            if w not in warnings:
+                warnings.append(w)
         for s, r in enumerate(res):
             history.append({"iteration": it, "start": s, "param": float(x[s]), "objective": r["value"],
-                            "grad": r["grad"][0], "status": r["status"]})
+                            "grad": r["grad"], "stderr": r["stderr"], "status": r["status"], "cost_forward_runs": cost})
         if progress:
-            print(f"mpsjax: optimize iteration {it}: " + ", ".join(f"{key}={v:.4f} J={r['value']:.1f}" for v, r in zip(x, res)),
-                  flush=True)
+            el = time.perf_counter() - wall0
+            eta = el / (it + 1) * (iters - it)
+            print(f"mpsjax: optimize iteration {it}/{iters} ({el:.0f} s, ETA {eta:.0f} s, {cost:g} forward-run "
+                  "equivalents so far): " + ", ".join(
+                      f"{key}={v:.4f} J={'unstable' if r['value'] is None else format(r['value'], '.1f')}" for v, r in zip(x, res)),
+                  file=sys.stderr, flush=True)
         if it == iters:
             break
         upd, state = opt.update(g, state, x)
         x = np.asarray(optax.projections.projection_box(optax.apply_updates(x, upd), lo, hi))
-    ok = [h for h in history if h["status"] == "ok"]
+    ok = [h for h in history if h["status"] == "ok" and h["objective"] is not None]
     best = min(ok, key=lambda h: h["objective"]) if ok else None
     out = {"key": key, "objective": objective, "bounds": [lo, hi], "iterations": iters, "lr": lr,
-           "temperature": temperature, "best": best, "history": history,
+           "temperature": temperature, "estimator": estimator, "estimator_options": opts, "cost_forward_runs": cost,
+           "warnings": warnings, "best": best, "history": history,
            "final": [h for h in history if h["iteration"] == iters], "wall_s": time.perf_counter() - wall0}
     if out_dir is not None:
         write_outputs(cfg, out, out_dir)
@@ -101,8 +123,9 @@ def optimize(cfg: Config, key: str, objective: str, bounds: tuple[float, float],
 def write_outputs(cfg: Config, res: dict, out_dir: str) -> None:
     """history.csv, summary.json and config.toml under out_dir (the CLI adds history.png)."""
     os.makedirs(out_dir, exist_ok=True)
-    cols = ["iteration", "start", "param", "objective", "grad", "status"]
-    lines = [",".join(cols)] + [",".join(h[c] if isinstance(h[c], str) else repr(h[c]) for c in cols) for h in res["history"]]
+    cols = ["iteration", "start", "param", "objective", "grad", "stderr", "status", "cost_forward_runs"]
+    cell = lambda v: v if isinstance(v, str) else ("" if v is None else repr(v))  # noqa: E731
+    lines = [",".join(cols)] + [",".join(cell(h[c]) for c in cols) for h in res["history"]]
     io.write_text_atomic(os.path.join(out_dir, "history.csv"), "\n".join(lines) + "\n")
     io.write_text_atomic(os.path.join(out_dir, "config.toml"), to_toml(cfg))
     io.write_json_atomic(os.path.join(out_dir, "summary.json"), {k: v for k, v in res.items() if k != "history"})

@@ -381,7 +381,7 @@ def read_sweep_csv(path: str) -> dict:
     empty}, "rows": [dict column -> text]}.  ValueError (naming the file) if it is not one."""
     with open(path, encoding="utf-8", newline="") as fh:
         rows = [r for r in csv.reader(fh) if r]
-    if not rows or len(rows[0]) < 2 or rows[0][1] != "status":
+    if not rows or len(rows[0]) < 2 or "status" not in rows[0][1:3]:
         raise ValueError(f"{path}: not a sweep table (expected a header '<parameter>,status,"
                          f"peak_<probe>,...', got {','.join(rows[0][:3]) if rows else 'an empty file'})")
     header, body = rows[0], rows[1:]
@@ -394,7 +394,8 @@ def read_sweep_csv(path: str) -> dict:
     if not np.isfinite(values).all():
         bad = [r.get(key) for r, v in zip(recs, values) if not np.isfinite(v)]
         raise ValueError(f"{path}: parameter column {key!r} has non-numbers {bad[:3]}")
-    return {"key": key, "probes": probes, "values": values, "status": [r.get("status", "") for r in recs],
+    seeds = np.array([int(r["seed"]) for r in recs]) if header[1] == "seed" else None
+    return {"key": key, "probes": probes, "values": values, "seeds": seeds, "status": [r.get("status", "") for r in recs],
             "peaks": {p: np.array([_float(r.get(f"peak_{p}")) for r in recs]) for p in probes}, "rows": recs}
 
 
@@ -431,7 +432,12 @@ def plot_sweep(sweep_dir: str) -> list[str]:
     for p in probes:
         pk = sw["peaks"][p] / 1e3
         sel = order[ok[order] & np.isfinite(pk[order])]
-        line, = a1.plot(v[sel], pk[sel], "o-", ms=4, label=f"peak {p}")
+        if sw.get("seeds") is None:
+            line, = a1.plot(v[sel], pk[sel], "o-", ms=4, label=f"peak {p}")
+        else:  # realisations: each member a dot, the line through the means over seeds
+            u = np.unique(v[sel])
+            line, = a1.plot(u, [pk[sel][v[sel] == x].mean() for x in u], "-", label=f"peak {p}, mean over seeds")
+            a1.plot(v[sel], pk[sel], "o", ms=3, color=line.get_color(), alpha=0.6)
         bad = ~ok & np.isfinite(pk)
         if bad.any():
             a1.plot(v[bad], pk[bad], "x", color=line.get_color(), ms=9, mew=1.8,

@@ -195,7 +195,19 @@ def params_of(cfg: Config) -> Params:
     f = cfg.fluid
     return Params(*(jnp.asarray(v, dt) for v in (f.density, f.viscosity, f.gravity, cfg.solver.gamma,
                                                 cfg.solver.compressibility, 0.0)), motion_params(cfg, dt),
-                  baffles_mod.params_of(cfg, dt))
+                  baffles_mod.params_of(cfg, dt), jnp.asarray(cfg.run.seed, dt), jnp.asarray(cfg.run.jitter * cfg.l0, dt))
+
+
+def lattice_jitter(fluid, dim: int, seed, amplitude, dtype):
+    """The seeded displacement of the initial lattice (N, D), m: uniform in [-amplitude, amplitude]
+    per coordinate for the fluid particles (fluid: (N,) bool), zero elsewhere and for seed 0.
+    seed: a whole number held as a float (traced, so that one batch may hold several
+    realisations); jax.random's threefry keys make a seed reproduce bitwise on a backend."""
+    seed = lax.stop_gradient(seed)
+    key = jax.random.key(seed.astype(jnp.uint32))
+    u = jax.random.uniform(key, (fluid.shape[0], dim), dtype, -1.0, 1.0)
+    on = fluid[:, None] & (seed > 0)
+    return jnp.where(on, lax.stop_gradient(amplitude) * u, 0.0).astype(dtype)
 
 
 def init_state(st: Static, consts: Consts, params: Params | None = None, t0: float = 0.0) -> State:
@@ -204,6 +216,8 @@ def init_state(st: Static, consts: Consts, params: Params | None = None, t0: flo
     if params is not None:
         consts = resolve(consts, params, st)
     pos = consts.rest
+    if params is not None:
+        pos = pos + lattice_jitter(consts.kind == scene_mod.FLUID, pos.shape[1], params.seed, params.jitter, pos.dtype)
     if st.moving and params is not None:
         pos = motion_mod.pose(pos, jnp.zeros((), pos.dtype), params.motion)
     nbr = neighbors.build(st.spec, pos, consts.kind != scene_mod.INACTIVE)

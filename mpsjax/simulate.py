@@ -241,7 +241,9 @@ def run_batch(cfg: Config, params_b: Params, out: str | None = None, **kw) -> Ba
     member_dirs: each member's output folder (default ``[out]`` for one member, else none);
     member_cfgs: each member's config for its config.toml (default cfg); saveat: what to record;
     tangents: optional Params (T, M, ...) of tangent directions (forward mode: their pushforward
-    gives d(probes), d(wall_force) per step); resume: continue from ``out``'s latest checkpoint
+    gives d(probes), d(wall_force) per step); tangent_restart: with tangents, every this many steps
+    of the run (and at t = 0) the fluid particles' tangents restart at zero (the windowed
+    estimator, :mod:`mpsjax.estimators`; 0: never); resume: continue from ``out``'s latest checkpoint
     (its config and labels must match: ConfigError otherwise), retrying members that had failed;
     labels: JSON-able per-member labels checked on resume (e.g. the swept values); progress:
     None = cfg.run.progress.  Raises ConfigError before compiling when the memory estimate does
@@ -252,7 +254,8 @@ def run_batch(cfg: Config, params_b: Params, out: str | None = None, **kw) -> Ba
 
 def _run_batch(cfg: Config, params_b: Params, out: str | None, clock: CompileClock, *, member_dirs=None, member_cfgs=None,
                saveat: SaveAt = SaveAt(), tangents=None, resume: bool = False, progress: bool | None = None,
-               devices=None, problem: Problem | None = None, labels=None, desc: str = "") -> BatchResult:
+               devices=None, problem: Problem | None = None, labels=None, desc: str = "",
+               tangent_restart: int = 0) -> BatchResult:
     wall0 = time.perf_counter()
     dt = cfg.solver.dt
     n_total, settle, m, L = step_counts(cfg)
@@ -409,12 +412,26 @@ def _run_batch(cfg: Config, params_b: Params, out: str | None, clock: CompileClo
 
     bar = Progress(cfg.run.end_time, writer and (cfg.run.progress if progress is None else progress), desc)
 
+    fluid_b = dev.put(kinds == scene_mod.FLUID, sh_b) if (n_tan and tangent_restart) else None
+
+    def restart_tangents():
+        """The fluid particles' tangents set to zero (a window of the windowed estimator starts
+        from the primal state there); the walls' and plates' tangents, which the parameters
+        set directly, are kept."""
+        nonlocal d_fl
+        z = lambda d: jnp.where(fluid_b.reshape((1,) + fluid_b.shape + (1,) * (d.ndim - 3)), jnp.zeros((), d.dtype), d)  # noqa: E731
+        d_fl = (z(d_fl[0]), z(d_fl[1]), z(d_fl[2]), d_fl[3])
+
     def advance(params, phase_end, in_run):
         """Chunks until every live member reaches phase_end steps (of the relaxed start, or of the run)."""
         nonlocal state, d_fl, st, v_init, v_chunk, v_rebuild, v_init_tan
         while (alive & (steps_done < phase_end)).any():
             target = np.array([next((k for k in snap_steps if k > s), phase_end) if in_run else phase_end
                                for s in steps_done])
+            if in_run and fluid_b is not None:  # chunks end on the restart boundaries
+                target = np.minimum(target, (steps_done // tangent_restart + 1) * tangent_restart)
+                if (steps_done[alive] % tangent_restart == 0).all() and steps_done[alive].min() > 0:
+                    restart_tangents()
             target = np.minimum(target, phase_end)
             stops = dev.put(np.where(alive, target, steps_done).astype(np.int32), sh_b)
             t_, c_ = time.perf_counter(), clock.total
@@ -517,6 +534,8 @@ def _run_batch(cfg: Config, params_b: Params, out: str | None, clock: CompileClo
         if n_tan:
             d_fl = (d_fl[0], d_fl[1], d_fl[2], jnp.zeros_like(d_fl[3]))
         steps_done[:] = 0
+    if fluid_b is not None and meta is None:
+        restart_tangents()  # the first window starts at t = 0: the relaxed start is not differentiated
     if meta is None and 0 in snap_steps:
         host = dev.get((state.pos, state.vel, state.p))
         for i in range(M):

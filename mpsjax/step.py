@@ -70,7 +70,9 @@ class Params(NamedTuple):
     gamma (source-term weight), compressibility Pa^-1, damping (fraction of fluid velocity
     removed per step: 0 in a run, > 0 only in the relaxed start); motion: the tank's prescribed
     motion (amplitudes, frequency, phases, ramp, centre; read only when Static.moving); baffles:
-    the plates' placement (x_start, length, height, m; see :mod:`mpsjax.baffles`)."""
+    the plates' placement (x_start, length, height, m; see :mod:`mpsjax.baffles`); seed: the
+    realisation (run.seed, a whole number held as a float; 0: none) and jitter: its lattice
+    jitter amplitude, m (read only by :func:`mpsjax.problem.init_state`)."""
 
     density: jnp.ndarray
     viscosity: jnp.ndarray
@@ -80,6 +82,8 @@ class Params(NamedTuple):
     damping: jnp.ndarray
     motion: motion.MotionParams
     baffles: baffles_mod.BaffleParams
+    seed: jnp.ndarray
+    jitter: jnp.ndarray
 
 
 class Consts(NamedTuple):

@@ -31,9 +31,12 @@ from .records import SaveAt
 from .traced import member_configs, parse_values  # noqa: F401  (re-exported)
 
 
-def stack_params(params, key: str, values):
-    """Params with a leading member axis (M, ...): ``params`` with ``key`` set to each value."""
+def stack_params(params, key: str, values, seeds=None):
+    """Params with a leading member axis (M, ...): ``params`` with ``key`` set to each value (and
+    run.seed to seeds[i], when given: (M,))."""
     members = [problem_mod.with_param(params, key, v) for v in values]
+    if seeds is not None:
+        members = [problem_mod.with_param(p, "run.seed", s) for p, s in zip(members, seeds)]
     return jax.tree.map(lambda *xs: jnp.stack(xs), *members)
 
 
@@ -50,11 +53,11 @@ COLUMNS_AFTER_PEAKS = ("wall_force_left", "wall_force_right", "cg_mean", "cg_max
                        "active_particles", "message")
 
 
-def table_row(s: dict, names) -> list[str]:
-    """One sweep.csv row of a member summary (``value`` added)."""
+def table_row(s: dict, names, seeds: bool = False) -> list[str]:
+    """One sweep.csv row of a member summary (``value``, and ``seed`` when seeds are swept, added)."""
     num = lambda v: "" if v is None else repr(float(v))
     p = s["particles"]
-    return [repr(s["value"]), s["status"], *[num(s["peaks"][n]) for n in names], *[num(s["peaks_raw"][n]) for n in names],
+    return [repr(s["value"]), *([str(s["seed"])] if seeds else []), s["status"], *[num(s["peaks"][n]) for n in names], *[num(s["peaks_raw"][n]) for n in names],
             num(s["wall_force_mean"]["left"]), num(s["wall_force_mean"]["right"]), repr(s["cg_iterations"]["mean"]),
             str(s["cg_iterations"]["max"]), repr(s["worst_cfl"]), str(s["escaped_particles"]),
             str(p["fluid"] + p["wall"] + p["dummy"]), '"' + s["message"].replace('"', "'") + '"']
@@ -63,15 +66,19 @@ def table_row(s: dict, names) -> list[str]:
 def write_table(cfg: Config, res: dict, out_dir: str) -> None:
     """sweep.csv and summary.json of the members so far."""
     names = [p.name for p in cfg.probes]
-    cols = [res["key"], "status", *[f"peak_{n}" for n in names], *[f"raw_peak_{n}" for n in names], *COLUMNS_AFTER_PEAKS]
-    lines = [",".join(cols)] + [",".join(table_row(s, names)) for s in res["members"]]
+    seeds = res.get("seeds") is not None
+    cols = [res["key"], *(["seed"] if seeds else []), "status", *[f"peak_{n}" for n in names], *[f"raw_peak_{n}" for n in names], *COLUMNS_AFTER_PEAKS]
+    lines = [",".join(cols)] + [",".join(table_row(s, names, seeds)) for s in res["members"]]
     io.write_text_atomic(os.path.join(out_dir, "sweep.csv"), "\n".join(lines) + "\n")
     io.write_json_atomic(os.path.join(out_dir, "summary.json"), {k: v for k, v in res.items() if k != "series"})
 
 
 def sweep(cfg: Config, key: str, values, out_dir: str | None = None, *, batch: int | None = None, devices=None,
-          progress: bool | None = None, resume: bool = False, overwrite: bool = False) -> dict:
-    """Run the config once per value of traced key ``key`` (vmapped, sharded, batched).  With
+          progress: bool | None = None, resume: bool = False, overwrite: bool = False, seeds=None) -> dict:
+    """Run the config once per value of traced key ``key`` (vmapped, sharded, batched); with
+    ``seeds`` (whole numbers >= 0, :data:`run.seed`), once per value and seed: members value-major,
+    so that realisations of one design sit together (each member's summary gains 'seed', and
+    sweep.csv a seed column).  With
     out_dir, write the outputs of the module docstring there (refused when it already holds a run,
     unless ``overwrite`` or ``resume``).  Returns a dict with 'key', 'values', 'members' (each
     member's summary, as a run's summary.json, plus 'value'), 'series' (per member
@@ -79,7 +86,17 @@ def sweep(cfg: Config, key: str, values, out_dir: str | None = None, *, batch: i
     'ok'), 'wall_s', 'batch', 'devices'."""
     wall0 = time.perf_counter()
     values = np.asarray(values, float)
+    member_seeds = None
+    if seeds is not None:
+        seeds = [int(v) for v in seeds]
+        if not seeds or len(set(seeds)) != len(seeds):
+            raise ConfigError("--seeds", seeds, "must be distinct whole numbers >= 0, at least one")
+        member_configs(cfg, "run.seed", seeds)  # each seed in range
+        member_seeds = np.tile(np.asarray(seeds, int), len(values))
+        values = np.repeat(values, len(seeds))
     cfgs = member_configs(cfg, key, values)  # validates every value (ConfigError names key and value)
+    if member_seeds is not None:
+        cfgs = [c.with_overrides({"run.seed": int(sd)}) for c, sd in zip(cfgs, member_seeds)]
     prob = problem_mod.build(cfg)
     devs = list(devices) if devices is not None else jax.devices()
     if batch is None and jax.process_count() > 1:  # every process must choose the same batches
@@ -92,12 +109,13 @@ def sweep(cfg: Config, key: str, values, out_dir: str | None = None, *, batch: i
         outputs.claim(out_dir, overwrite=overwrite, resume=resume)
         os.makedirs(out_dir, exist_ok=True)
         io.write_text_atomic(os.path.join(out_dir, "config.toml"), to_toml(cfg))
-    res = {"key": key, "values": values.tolist(), "members": [], "series": [], "failed": 0, "batch": bsz,
+    res = {"key": key, "values": values.tolist(), "seeds": None if member_seeds is None else member_seeds.tolist(), "members": [], "series": [], "failed": 0, "batch": bsz,
            "devices": [str(d) for d in devs[:max(1, min(len(devs), bsz))]]}
     n_batches = math.ceil(len(values) / bsz)
     for b in range(n_batches):
         b0 = b * bsz
         vals, mc = values[b0: b0 + bsz], cfgs[b0: b0 + bsz]
+        sds = None if member_seeds is None else member_seeds[b0: b0 + bsz]
         root = dirs = None
         if out_dir is not None:
             root = os.path.join(out_dir, "batches", f"{b:03d}")
@@ -106,15 +124,17 @@ def sweep(cfg: Config, key: str, values, out_dir: str | None = None, *, batch: i
                 os.makedirs(root, exist_ok=True)
                 if not (resume and os.path.exists(os.path.join(root, "config.toml"))):
                     io.write_text_atomic(os.path.join(root, "config.toml"), to_toml(cfg))
-        out = simulate.run_batch(cfg, stack_params(prob.params, key, vals), root, member_dirs=dirs, member_cfgs=mc,
+        out = simulate.run_batch(cfg, stack_params(prob.params, key, vals, sds), root, member_dirs=dirs, member_cfgs=mc,
                                  saveat=SaveAt(), resume=resume, progress=progress, devices=devs, problem=prob,
-                                 labels=[float(v) for v in vals],
+                                 labels=[float(v) for v in vals] if sds is None else [[float(v), int(sd)] for v, sd in zip(vals, sds)],
                                  desc=f"batch {b + 1}/{n_batches}" if n_batches > 1 else "sweep")
         if write and root is not None:
             io.write_text_atomic(os.path.join(root, "config.toml"), to_toml(cfg))  # thresholds as given now
         prob = prob._replace(static=out.static)
         for i, v in enumerate(vals):
             s = dict(out.summaries[i], value=float(v))
+            if sds is not None:
+                s["seed"] = int(sds[i])
             res["members"].append(s)
             res["series"].append(out.series[i])
         res["failed"] = sum(m["status"] != "ok" for m in res["members"])

@@ -31,6 +31,7 @@ TRACED = {
     "baffles.N.x_start": (("baffles", "x_start"), 1.0),
     "baffles.N.length": (("baffles", "length"), 1.0),
     "baffles.N.height": (("baffles", "height"), 1.0),
+    "run.seed": (("seed",), 1.0),  # a realisation, not a derivative: its tangent is zero
 }
 
 _NEEDS = {"motion.roll_amplitude": ("roll", "roll_sway"), "motion.roll_phase": ("roll", "roll_sway"),

@@ -78,7 +78,7 @@ def test_profile_step_tiny(tmp_path):
     assert profile_step.main(["--config", str(cfg), "--l0", "0.04", "--steps", "3", "--repeats", "2",
                               "--warm", "0.003", "--out", str(out)]) == 0
     rows = {r["item"].split(" (")[0]: r for r in csv.DictReader(open(out))}
-    assert {"step", "step without the short list", "pressure solve", "neighbour build",
+    assert {"step", "step without the short section", "pressure solve", "neighbour build",
             "pressure matvec, JAX"} <= set(rows)
     timed = {k: r for k, r in rows.items() if k != "pressure solve"}  # the solve is a difference of two timings
     assert all(float(r["ms"]) > 0 for r in timed.values())

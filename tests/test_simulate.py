@@ -365,3 +365,30 @@ def test_progress_off_a_terminal_is_a_few_lines(capsys):
     assert s["status"] == "ok" and s["step_time_s"]["chunks"] >= 10
     assert 1 <= err.count("\n") + err.count("\r") <= 4, err
     assert "0.120/0.120 s" in err  # it ends at the run's end time
+
+
+def test_seed_jitters_the_lattice_reproducibly():
+    """run.seed: the same seed reproduces a run bitwise, in a run and as one member of a swept
+    batch; another seed is another realisation (final positions differ by more than the jitter
+    itself, the particle dynamics amplifying it); seed 0 is the unperturbed lattice; only fluid
+    particles move, by at most run.jitter l0 per coordinate."""
+    from mpsjax import problem, scene as scene_mod, sweep
+    from scenes import SMALL_TANK
+
+    cfg = config.loads(SMALL_TANK).with_overrides({"run.end_time": 0.03, "run.progress": False})
+    st, params, consts, _ = problem.split(cfg)
+    pos0 = np.asarray(problem.init_state(st, consts, params).pos)
+    pos1 = np.asarray(problem.init_state(st, consts, params._replace(seed=params.seed + 1)).pos)
+    fluid = np.asarray(consts.kind) == scene_mod.FLUID
+    d = np.abs(pos1 - pos0)
+    assert np.all(d[~fluid] == 0) and 0 < d[fluid].max() <= cfg.run.jitter * cfg.l0 * (1 + 1e-6)
+    a, b = (np.asarray(simulate.run(cfg.with_overrides({"run.seed": s}))["state"].pos) for s in (3, 3))
+    c = np.asarray(simulate.run(cfg.with_overrides({"run.seed": 4}))["state"].pos)
+    z = np.asarray(simulate.run(cfg)["state"].pos)
+    assert np.array_equal(a, b)
+    assert np.abs(a - c).max() > cfg.run.jitter * cfg.l0 and np.abs(a - z).max() > 0
+    res = sweep.sweep(cfg, "run.seed", [3, 4], progress=False)  # realisations as a swept key
+    run3 = simulate.run(cfg.with_overrides({"run.seed": 3}))["series"]["max_speed"]
+    s3, s4 = (np.asarray(res["series"][i]["max_speed"]) for i in (0, 1))
+    np.testing.assert_allclose(s3, run3, rtol=1e-9, atol=0)
+    assert np.abs(s3 - s4).max() > 1e-6

@@ -1,0 +1,391 @@
+"""The baffle-height design landscape of the study's Case 2 roll (8 degrees, 4 rad/s, 10 s), and
+the gradient estimators checked against it.
+
+Steps (each resumable: a finished step is read back, not rerun; sweeps resume from their
+checkpoints), run data under --runs, results under --out:
+
+    python experiments/design_landscape.py sweep --l0 0.03 --heights 0.05:0.30:16 --seeds 3
+    python experiments/design_landscape.py sweep --l0 0.02 --heights 0.075,0.125,0.175,0.2,0.25,0.3 --seeds 2
+    python experiments/design_landscape.py estimate --estimator smoothed --pairs 4
+    python experiments/design_landscape.py estimate --estimator windowed --window-s 0.5 --seeds 2
+    python experiments/design_landscape.py estimate --estimator exact --seeds 2
+    python experiments/design_landscape.py optimize --starts 3 --iters 4 --pairs 2
+    python experiments/design_landscape.py confirm --l0 0.01
+    python experiments/design_landscape.py analyse
+
+The scene is ``configs/study_case2.toml`` (the study's form of the solver) in float32 with
+cg_tol 1e-6, at l0 = 0.03 (dt 1.5e-3, the plate one 0.015 m layer) or l0 = 0.02 (dt 1e-3, one
+0.014 m layer) or l0 = 0.01 (dt 5e-4): dt proportional to l0, so the CFL number stays the same.
+Objectives are computed afterwards from each member's series.csv (5 ms box-filtered rows), so one
+sweep serves every objective: cyclepeak:P1, cyclepeak:P2, combined:P1+P2 and the raw peak:P1.
+
+The reference derivative is the slope of a Gaussian-weighted local linear regression of the
+landscape's members (width sigma, the estimators' smoothing width), with bootstrap bands
+(members resampled within each height); the noise floor is the pooled standard deviation over
+seeds.  ``analyse`` writes landscape.csv, estimators.csv, the check table (README.md) and
+landscape.png.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+KEY = "baffles.0.height"
+OBJECTIVES = ("cyclepeak:P1", "cyclepeak:P2", "combined:P1+P2", "peak:P1")
+# per resolution: time step and plate thickness (one particle layer)
+LEVELS = {0.03: {"solver.dt": 1.5e-3, "baffles.0.thickness": 0.015},
+          0.02: {"solver.dt": 1.0e-3, "baffles.0.thickness": 0.014},
+          0.01: {"solver.dt": 5.0e-4, "baffles.0.thickness": 0.014}}
+EST_HEIGHTS = (0.09, 0.125, 0.15, 0.2, 0.225, 0.26)
+SIGMA = 0.025  # m: the smoothing width (a tenth of the 0.05-0.30 m range; 1.5 sweep spacings)
+
+
+def scene(l0: float, **extra):
+    from mpsjax import config
+
+    ov = {"l0": l0, **LEVELS[l0], "solver.precision": "float32", "solver.cg_tol": 1e-6, "run.progress": True}
+    ov.update(extra)
+    return config.load(os.path.join(ROOT, "configs", "study_case2.toml"), ov)
+
+
+def parse_list(text: str):
+    from mpsjax.traced import parse_values
+
+    return parse_values(text, "--heights")
+
+
+def tag(l0: float) -> str:
+    return f"l0_{l0:g}"
+
+
+# ----------------------------------------------------------------------------- running
+def cmd_sweep(a) -> None:
+    from mpsjax import sweep
+
+    cfg = scene(a.l0)
+    out = os.path.join(a.runs, tag(a.l0))
+    resume = os.path.isdir(out)
+    res = sweep.sweep(cfg, KEY, parse_list(a.heights), out, seeds=list(range(1, a.seeds + 1)), resume=resume)
+    print(f"sweep {out}: {len(res['members'])} members, {res['failed']} unstable, {res['wall_s']:.0f} s")
+
+
+def cmd_estimate(a) -> None:
+    from mpsjax import estimators
+
+    cfg = scene(a.l0)
+    name = f"est_{a.estimator}" + (f"_W{a.window_s:g}" if a.estimator == "windowed" else "") + f"_{tag(a.l0)}.json"
+    path = os.path.join(a.runs, name)
+    if os.path.exists(path):
+        print(f"{path} exists")
+        return
+    heights = parse_list(a.heights) if a.heights else list(EST_HEIGHTS)
+    seeds = list(range(1, a.seeds + 1)) if a.seeds else None
+    t0 = time.perf_counter()
+    res = estimators.estimate(cfg, KEY, a.objective, heights, a.estimator, sigma=SIGMA, pairs=a.pairs,
+                              seeds=seeds, window_s=a.window_s, progress=True)
+    out = {"estimator": a.estimator, "objective": a.objective, "l0": a.l0, "window_s": a.window_s,
+           "sigma": SIGMA, "wall_s": time.perf_counter() - t0, "points": res}
+    os.makedirs(a.runs, exist_ok=True)
+    with open(path, "w") as fh:
+        json.dump(out, fh, indent=1)
+    print(f"{path}: {out['wall_s']:.0f} s")
+
+
+def cmd_optimize(a) -> None:
+    from mpsjax import optimize
+
+    cfg = scene(a.l0)
+    path = os.path.join(a.runs, f"opt_{tag(a.l0)}.json")
+    if os.path.exists(path):
+        print(f"{path} exists")
+        return
+    res = optimize.optimize(cfg, KEY, a.objective, (0.05, 0.30), starts=a.starts, iters=a.iters, estimator="smoothed",
+                            sigma=SIGMA, pairs=a.pairs, lr=a.lr, progress=True,
+                            out_dir=os.path.join(a.runs, f"opt_{tag(a.l0)}"))
+    with open(path, "w") as fh:
+        json.dump({k: v for k, v in res.items()}, fh, indent=1)
+    print(f"{path}: best {res['best']}, {res['cost_forward_runs']} forward-run equivalents")
+
+
+def cmd_confirm(a) -> None:
+    from mpsjax import sweep
+
+    cfg = scene(a.l0)
+    out = os.path.join(a.runs, f"confirm_{tag(a.l0)}")
+    res = sweep.sweep(cfg, KEY, parse_list(a.heights), out, seeds=list(range(1, a.seeds + 1)),
+                      resume=os.path.isdir(out))
+    print(f"confirm {out}: {len(res['members'])} members, {res['wall_s']:.0f} s")
+
+
+# ----------------------------------------------------------------------------- analysis
+def member_objectives(sweep_dir: str) -> list[dict]:
+    """Each member of a sweep folder: height, seed, status, and every objective of OBJECTIVES from
+    its series.csv."""
+    from mpsjax import config, io, objectives
+
+    cfg = config.load(os.path.join(sweep_dir, "config.toml"))
+    import csv
+
+    rows = list(csv.DictReader(open(os.path.join(sweep_dir, "sweep.csv"))))
+    out = []
+    for i, r in enumerate(rows):
+        m = {"height": float(r[KEY]), "seed": int(r.get("seed", 0)), "status": r["status"]}
+        if r["status"] == "ok":
+            ser = io.read_series(os.path.join(sweep_dir, "members", f"{i:03d}", "series.csv"))
+            P = np.stack([np.asarray(ser[p.name], float) for p in cfg.probes], axis=1)
+            t = np.asarray(ser["time"], float)
+            for spec in OBJECTIVES:
+                m[spec] = float(objectives.evaluate_rows(objectives.parse(cfg, spec), cfg, P, t))
+        out.append(m)
+    return out
+
+
+def kernel_slope(h, J, at, sigma):
+    """Slope at each of ``at`` of a local linear regression of J on h with Gaussian weights of width sigma."""
+    out = []
+    for x in np.atleast_1d(at):
+        w = np.exp(-0.5 * ((h - x) / sigma) ** 2)
+        hb = np.sum(w * h) / w.sum()
+        jb = np.sum(w * J) / w.sum()
+        out.append(np.sum(w * (h - hb) * (J - jb)) / np.sum(w * (h - hb) ** 2))
+    return np.array(out)
+
+
+def kernel_mean(h, J, at, sigma):
+    """Local linear regression value at each of ``at`` (the smoothed landscape)."""
+    out = []
+    for x in np.atleast_1d(at):
+        w = np.exp(-0.5 * ((h - x) / sigma) ** 2)
+        hb, jb = np.sum(w * h) / w.sum(), np.sum(w * J) / w.sum()
+        s = np.sum(w * (h - hb) * (J - jb)) / np.sum(w * (h - hb) ** 2)
+        out.append(jb + s * (x - hb))
+    return np.array(out)
+
+
+def bootstrap(h, J, fn, n=1000, seed=0):
+    """fn(h, J) over n resamples of the members within each height: (n, ...) array."""
+    rng = np.random.default_rng(seed)
+    groups = [np.flatnonzero(h == u) for u in np.unique(h)]
+    out = []
+    for _ in range(n):
+        idx = np.concatenate([rng.choice(g, len(g)) for g in groups])
+        out.append(fn(h[idx], J[idx]))
+    return np.array(out)
+
+
+def landscape_stats(mem, spec):
+    ok = [m for m in mem if m["status"] == "ok"]
+    h = np.array([m["height"] for m in ok])
+    J = np.array([m[spec] for m in ok])
+    u = np.unique(h)
+    means = np.array([J[h == x].mean() for x in u])
+    counts = np.array([(h == x).sum() for x in u])
+    resid = np.concatenate([J[h == x] - J[h == x].mean() for x in u])
+    dof = int(np.sum(counts - 1))
+    pooled = float(np.sqrt(np.sum(resid ** 2) / dof)) if dof > 0 else float("nan")
+    return h, J, u, means, counts, pooled
+
+
+def cmd_analyse(a) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    os.makedirs(a.out, exist_ok=True)
+    main_dir = os.path.join(a.runs, tag(a.l0))
+    mem = member_objectives(main_dir)
+    lines = []
+    # the landscape table
+    with open(os.path.join(a.out, "landscape.csv"), "w") as fh:
+        fh.write("l0,height,seed,status," + ",".join(OBJECTIVES) + "\n")
+        for l0, mm in [(a.l0, mem)] + [(l0, member_objectives(os.path.join(a.runs, tag(l0))))
+                                       for l0 in (0.02,) if l0 != a.l0 and os.path.isdir(os.path.join(a.runs, tag(l0)))]:
+            for m in mm:
+                fh.write(f"{l0:g},{m['height']:g},{m['seed']},{m['status']}," +
+                         ",".join(f"{m.get(s, float('nan')):.2f}" for s in OBJECTIVES) + "\n")
+            if l0 != a.l0:
+                conv = mm
+    conv = [m for m in locals().get("conv", [])]
+    lines.append(f"## Landscape: Case 2, l0 = {a.l0:g}, {len(mem)} member-runs of 10 s\n")
+    lines.append("| objective | best height (mean curve), m | its mean, Pa | worst height, m | its mean, Pa | "
+                 "noise floor (pooled std over seeds), Pa | noise / (max - min of the mean curve) |")
+    lines.append("|---|---|---|---|---|---|---|")
+    summary = {}
+    for spec in OBJECTIVES:
+        h, J, u, means, counts, pooled = landscape_stats(mem, spec)
+        ib, iw = int(np.argmin(means)), int(np.argmax(means))
+        summary[spec] = {"best": float(u[ib]), "best_mean": float(means[ib]), "pooled_std": pooled,
+                         "se_mean": pooled / math.sqrt(counts.mean()), "heights": u.tolist(), "means": means.tolist()}
+        lines.append(f"| {spec} | {u[ib]:.3f} | {means[ib]:.0f} | {u[iw]:.3f} | {means[iw]:.0f} | {pooled:.0f} | "
+                     f"{pooled / (means.max() - means.min()):.2f} |")
+    if conv:
+        lines.append(f"\nConvergence: the same objectives at l0 = 0.02 ({len(conv)} member-runs), means over seeds:\n")
+        lines.append("| objective | height, m | l0 = " + f"{a.l0:g} mean | l0 = 0.02 mean | difference, % |")
+        lines.append("|---|---|---|---|---|")
+        for spec in OBJECTIVES[:3]:
+            h2, J2, u2, m2, _, _ = landscape_stats(conv, spec)
+            for x, v in zip(u2, m2):
+                ref = np.array(summary[spec]["means"])[np.isclose(summary[spec]["heights"], x)]
+                main = ref[0] if len(ref) else float(kernel_mean(*landscape_stats(mem, spec)[:2], [x], SIGMA)[0])
+                lines.append(f"| {spec} | {x:.3f} | {main:.0f} | {v:.0f} | {100 * (v - main) / main:+.1f} |")
+            rank_main = np.argsort([kernel_mean(*landscape_stats(mem, spec)[:2], [x], SIGMA)[0] for x in u2])
+            lines.append(f"| {spec} | ranking of these heights (lowest first) | {', '.join(f'{u2[i]:.3f}' for i in rank_main)} | "
+                         f"{', '.join(f'{u2[i]:.3f}' for i in np.argsort(m2))} | |")
+
+    # the estimators against the reference slope
+    spec = a.objective
+    h, J, u, means, counts, pooled = landscape_stats(mem, spec)
+    est_rows = []
+    for f in sorted(os.listdir(a.runs)):
+        if f.startswith("est_") and f.endswith(f"_{tag(a.l0)}.json"):
+            e = json.load(open(os.path.join(a.runs, f)))
+            if e["objective"] != spec:
+                continue
+            label = e["estimator"] + (f" W={e['window_s']:g} s" if e["estimator"] == "windowed" else "")
+            for p in e["points"]:
+                est_rows.append((label, p))
+    at = np.array(sorted({p["at"] for _, p in est_rows})) if est_rows else np.array(EST_HEIGHTS)
+    ref = kernel_slope(h, J, at, SIGMA)
+    boot = bootstrap(h, J, lambda hh, jj: kernel_slope(hh, jj, at, SIGMA))
+    ref_se = boot.std(axis=0)
+    lo, hi = np.percentile(boot, [2.5, 97.5], axis=0)
+    lines.append(f"\n## Estimators against the landscape's smoothed slope ({spec}, sigma = {SIGMA} m)\n")
+    lines.append("Reference: slope of the Gaussian-weighted local linear fit of all members (width sigma), "
+                 "95 % bootstrap band. An estimator's interval is grad +- 1.96 standard errors (none: a point).\n")
+    lines.append("| estimator | height, m | reference slope, Pa/m [95 %] | estimate, Pa/m | stderr | sign ok (where reference "
+                 "beyond 2 se) | intervals overlap | cost, forward-run equivalents |")
+    lines.append("|---|---|---|---|---|---|---|---|")
+    verdict = {}
+    with open(os.path.join(a.out, "estimators.csv"), "w") as fh:
+        fh.write("estimator,height,ref_slope,ref_lo,ref_hi,grad,stderr,sign_checked,sign_ok,overlap,cost\n")
+        for label, p in est_rows:
+            k = int(np.argmin(np.abs(at - p["at"])))
+            g, se = p["grad"], p["stderr"]
+            if g is None:
+                continue
+            checked = abs(ref[k]) > 2 * ref_se[k]
+            sign_ok = (np.sign(g) == np.sign(ref[k])) if checked else None
+            e_lo, e_hi = (g - 1.96 * se, g + 1.96 * se) if se is not None else (g, g)
+            overlap = bool(e_hi >= lo[k] and e_lo <= hi[k])
+            v = verdict.setdefault(label, {"checked": 0, "sign_ok": 0, "overlap": 0, "n": 0, "cost": 0.0})
+            v["n"] += 1
+            v["checked"] += int(checked)
+            v["sign_ok"] += int(bool(sign_ok))
+            v["overlap"] += int(overlap)
+            v["cost"] += p["cost_forward_runs"]
+            fh.write(f"{label},{p['at']:g},{ref[k]:.1f},{lo[k]:.1f},{hi[k]:.1f},{g:.1f},{'' if se is None else f'{se:.1f}'},"
+                     f"{int(checked)},{'' if sign_ok is None else int(sign_ok)},{int(overlap)},{p['cost_forward_runs']:g}\n")
+            lines.append(f"| {label} | {p['at']:.3f} | {ref[k]:.0f} [{lo[k]:.0f}, {hi[k]:.0f}] | {g:.0f} | "
+                         f"{'-' if se is None else f'{se:.0f}'} | {'-' if sign_ok is None else ('yes' if sign_ok else 'NO')} | "
+                         f"{'yes' if overlap else 'NO'} | {p['cost_forward_runs']:g} |")
+    lines.append("\n| estimator | points | sign agreement where checked | interval overlap | cost per point, forward-run equivalents |")
+    lines.append("|---|---|---|---|---|")
+    for label, v in verdict.items():
+        lines.append(f"| {label} | {v['n']} | {v['sign_ok']}/{v['checked']} | {v['overlap']}/{v['n']} "
+                     f"({100 * v['overlap'] / v['n']:.0f} %) | {v['cost'] / v['n']:g} |")
+
+    # the optimiser
+    opt_path = os.path.join(a.runs, f"opt_{tag(a.l0)}.json")
+    if os.path.exists(opt_path):
+        o = json.load(open(opt_path))
+        best_mean = summary[o["objective"]]["best"]
+        spacing = float(np.diff(u).mean())
+        finals = [f_["param"] for f_ in o["final"]]
+        lines.append(f"\n## Placement: `optimize --estimator smoothed` ({o['objective']}) from {len(finals)} starts\n")
+        lines.append(f"Final heights {', '.join(f'{x:.3f}' for x in finals)} m; best evaluated {o['best']['param']:.3f} m; "
+                     f"the landscape's best (mean curve) {best_mean:.3f} m, sweep spacing {spacing:.4f} m. "
+                     f"Cost: {o['cost_forward_runs']:g} forward-run equivalents against the sweep's {len(mem)}.")
+        within = [abs(x - best_mean) <= spacing + 1e-9 for x in finals]
+        lines.append(f"Starts that end within one spacing of the best: {sum(within)}/{len(within)}.")
+        summary["optimize"] = {"finals": finals, "best": o["best"], "cost": o["cost_forward_runs"], "within": within}
+    with open(os.path.join(a.out, "summary.json"), "w") as fh:
+        json.dump({"objectives": summary, "estimators": verdict}, fh, indent=1)
+    with open(os.path.join(a.out, "README.md"), "w") as fh:
+        fh.write("# Design landscape (written by `python experiments/design_landscape.py analyse`)\n\n" + "\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+    # the figure: landscape with bands, and the slopes
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 8), sharex=True)
+    grid = np.linspace(u.min(), u.max(), 200)
+    a1.plot(h, J, ".", color="0.6", ms=4, label="members (seeds)")
+    se_mean = pooled / np.sqrt(counts)
+    a1.errorbar(u, means, yerr=1.96 * se_mean, fmt="o", color="C0", ms=4, capsize=2, label="mean over seeds, 95 %")
+    kb = bootstrap(h, J, lambda hh, jj: kernel_mean(hh, jj, grid, SIGMA), n=300)
+    a1.fill_between(grid, *np.percentile(kb, [2.5, 97.5], axis=0), color="C0", alpha=0.2)
+    a1.plot(grid, kernel_mean(h, J, grid, SIGMA), "C0-", label=f"smoothed (sigma {SIGMA} m), 95 % bootstrap")
+    if conv:
+        h2, J2, u2, m2, _, _ = landscape_stats(conv, spec)
+        a1.plot(u2, m2, "s", color="C3", ms=5, label="l0 = 0.02, mean over seeds")
+    a1.set_ylabel(f"{spec}, Pa")
+    a1.set_title(f"Case 2 roll, baffle height: l0 = {a.l0:g}, {len(mem)} member-runs of 10 s")
+    a1.legend(fontsize=8)
+    a1.grid(alpha=0.3)
+    kb = bootstrap(h, J, lambda hh, jj: kernel_slope(hh, jj, grid, SIGMA), n=300)
+    a2.fill_between(grid, *np.percentile(kb, [2.5, 97.5], axis=0), color="C0", alpha=0.2)
+    a2.plot(grid, kernel_slope(h, J, grid, SIGMA), "C0-", label="reference slope (landscape)")
+    for j, label in enumerate(verdict):
+        pts = [(p["at"], p["grad"], p["stderr"] or 0.0) for lb, p in est_rows if lb == label and p["grad"] is not None]
+        x, g, s = (np.array(v) for v in zip(*pts))
+        off = (j - len(verdict) / 2) * 0.002
+        a2.errorbar(x + off, g, yerr=1.96 * s, fmt="o", ms=4, capsize=2, label=label, color=f"C{j + 1}")
+    a2.axhline(0, color="k", lw=0.5)
+    sl = kernel_slope(h, J, grid, SIGMA)
+    a2.set_ylim(min(-3 * np.abs(sl).max(), -1), 3 * np.abs(sl).max() + 1)
+    a2.set_xlabel("baffle height, m")
+    a2.set_ylabel("d/dh, Pa/m")
+    a2.legend(fontsize=8)
+    a2.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(os.path.join(a.out, "landscape.png"), dpi=110)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("step", choices=["sweep", "estimate", "optimize", "confirm", "analyse"])
+    ap.add_argument("--l0", type=float, default=0.03, choices=sorted(LEVELS))
+    ap.add_argument("--heights", default=None, help="start:stop:count or a list (sweep default 0.05:0.30:16)")
+    ap.add_argument("--seeds", type=int, default=None, help="realisations per height (seeds 1..N)")
+    ap.add_argument("--estimator", default="smoothed")
+    ap.add_argument("--objective", default="cyclepeak:P1")
+    ap.add_argument("--pairs", type=int, default=4)
+    ap.add_argument("--window-s", type=float, default=0.5)
+    ap.add_argument("--starts", type=int, default=3)
+    ap.add_argument("--iters", type=int, default=4)
+    ap.add_argument("--lr", type=float, default=None)
+    ap.add_argument("--runs", default=os.environ.get("MPSJAX_DESIGN_RUNS", os.path.join(ROOT, "runs", "design")))
+    ap.add_argument("--out", default=os.path.join(ROOT, "experiments", "results", "design"))
+    ap.add_argument("--cpu-devices", type=int, default=0, help="host CPU devices (0: one per core)")
+    a = ap.parse_args(argv)
+    import jax
+
+    from mpsjax.cli import cpu_device_count
+
+    try:  # members split over one CPU device per core (ignored on a GPU; fails once JAX has started)
+        jax.config.update("jax_num_cpu_devices", cpu_device_count(a.cpu_devices, 64))
+    except RuntimeError:
+        pass
+    from mpsjax import simulate
+
+    simulate.enable_compilation_cache()
+    if a.step == "sweep":
+        a.heights = a.heights or "0.05:0.30:16"
+        a.seeds = a.seeds or 3
+    if a.step == "confirm":
+        a.seeds = a.seeds or 1
+    {"sweep": cmd_sweep, "estimate": cmd_estimate, "optimize": cmd_optimize, "confirm": cmd_confirm,
+     "analyse": cmd_analyse}[a.step](a)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,206 @@
+"""Gradient estimators of a design objective over long horizons, where the exact derivative of
+one run stops meaning anything (the particle dynamics are chaotic: a tangent grows about
+55 s^-1, ``experiments/gradient_horizon.py``).
+
+Each estimator returns, per design point h (a value of one traced key), a dict with ``value``
+(the objective's estimate), ``grad`` (d value / d h), ``stderr`` (of grad; None where one
+realisation gives no spread), ``value_stderr``, ``cost_forward_runs`` (forward-run equivalents:
+primal member-runs, a tangent counted as :data:`TANGENT_COST` of one), ``members``, ``status``
+and ``warnings``.
+
+* ``exact`` — forward mode (:func:`mpsjax.gradients.forward`) of the whole run, relaxed start
+  included, averaged over ``seeds`` (realisations, ``run.seed``).  Shown to agree with finite
+  differences up to about :data:`EXACT_HORIZON_S` of differentiated time; past it the result is
+  reported with a warning.
+* ``smoothed`` — the derivative of the Gaussian-smoothed objective J_sigma(h) = E[J(h + sigma e, xi)]
+  (e ~ N(0, 1), xi the realisation).  n antithetic pairs h +- sigma e_i with stratified |e_i|
+  (the half-normal's quantiles (i + 1/2) / n) share a seed within a pair (common random numbers).
+  The slope is the least-squares slope of J over the 2n points,
+
+      g = sum_i e_i (J(h + sigma e_i) - J(h - sigma e_i)) / (2 sigma sum_i e_i^2),
+
+  exact for a J quadratic in h (then equal to J_sigma'(h)); its standard error is the pairs'
+  jackknife.  Every member of every point runs in one batched call.  Zero-order: no tangent, no
+  horizon (Metz et al. 2021; Suh et al. 2022 on zero- against first-order estimates).
+* ``windowed`` — forward-mode tangents restarted at zero at every window boundary (W s, from the
+  primal state there; the relaxed start is not differentiated): each window's share of the
+  objective differentiated and summed, averaged over seeds.  Truncated backpropagation through
+  time in forward form: biased (it drops the influence of the parameter on the state a window
+  inherits), with a bias that shrinks as W grows while its variance grows past the horizon.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from . import objectives
+from .config import Config, ConfigError
+from .traced import member_configs
+
+ESTIMATORS = ("exact", "smoothed", "windowed")
+EXACT_HORIZON_S = 1.0  # s of differentiated time (relaxed start + run) within which forward and reverse
+# mode were shown to equal finite differences (experiments/gradient_horizon.py: 0.5-2 s, by scene)
+TANGENT_COST = 1.5  # forward-run equivalents of one tangent direction beside its primal (measured:
+# experiments/results/design/README.md, "cost of a tangent")
+DEFAULT_PAIRS = 4
+DEFAULT_WINDOW_S = 0.5
+
+
+def default_sigma(lo: float, hi: float) -> float:
+    """The default smoothing width: a tenth of the parameter's range (lo, hi)."""
+    return 0.1 * (hi - lo)
+
+
+def check_options(estimator: str, *, sigma=None, pairs=None, window_s=None, seeds=None, mode="forward") -> None:
+    """ConfigError naming the option (--estimator, --sigma, --pairs, --window-s, --seeds, --mode)."""
+    if estimator not in ESTIMATORS:
+        raise ConfigError("--estimator", estimator, f"must be one of {ESTIMATORS}")
+    if sigma is not None and not (math.isfinite(sigma) and sigma > 0):
+        raise ConfigError("--sigma", sigma, "must be a number > 0 (the parameter's unit)")
+    if pairs is not None and (int(pairs) != pairs or pairs < 2):
+        raise ConfigError("--pairs", pairs, "must be a whole number >= 2 (a standard error needs two pairs)")
+    if window_s is not None and not (math.isfinite(window_s) and window_s > 0):
+        raise ConfigError("--window-s", window_s, "must be a number of seconds > 0")
+    if seeds is not None and (not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0):
+        raise ConfigError("--seeds", seeds, "must be distinct whole numbers >= 0")
+    if estimator == "smoothed" and seeds is not None and pairs is not None and len(seeds) != pairs:
+        raise ConfigError("--seeds", seeds, f"smoothed: one seed per pair ({pairs} pairs)")
+    if mode != "forward" and estimator != "exact":
+        raise ConfigError("--mode", mode, f"only the exact estimator has a reverse mode ({estimator} is forward mode)")
+
+
+def stratified_normals(n: int) -> np.ndarray:
+    """|e_i| (n,): the half-normal's quantiles at (i + 1/2) / n, i = 0..n-1 (stratified draws of |N(0, 1)|)."""
+    from statistics import NormalDist
+
+    nd = NormalDist()
+    return np.array([nd.inv_cdf(0.5 + 0.5 * (i + 0.5) / n) for i in range(n)])
+
+
+def smoothed_slope(eps, sigma: float, j_plus, j_minus) -> tuple[float, float | None]:
+    """(slope, jackknife standard error) of the antithetic pairs: eps (n,), J at h + sigma eps and
+    h - sigma eps (n,) each.  slope = sum e (J+ - J-) / (2 sigma sum e^2): the least-squares slope
+    of J over the 2n points.  The error is None for one pair."""
+    e, jp, jm = (np.asarray(x, float) for x in (eps, j_plus, j_minus))
+    num, den = e * (jp - jm), 2 * sigma * e ** 2
+    g = num.sum() / den.sum()
+    n = len(e)
+    if n < 2:
+        return float(g), None
+    loo = np.array([(num.sum() - num[i]) / (den.sum() - den[i]) for i in range(n)])
+    se = float(np.sqrt((n - 1) / n * np.sum((loo - loo.mean()) ** 2)))
+    return float(g), se
+
+
+def _mean_se(x) -> tuple[float, float | None]:
+    x = np.asarray(x, float)
+    return float(x.mean()), (float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else None)
+
+
+def differentiated_time(cfg: Config, estimator: str, window_s: float | None) -> float:
+    """Seconds of dynamics a tangent is carried over: exact, the relaxed start and the run;
+    windowed, one window."""
+    if estimator == "windowed":
+        return min(window_s, cfg.run.end_time)
+    return cfg.run.settle_time + cfg.run.end_time
+
+
+def estimate(cfg: Config, key: str, objective: str, at, estimator: str = "exact", *, sigma: float | None = None,
+             pairs: int = DEFAULT_PAIRS, seeds=None, window_s: float = DEFAULT_WINDOW_S, window=None,
+             temperature: float = objectives.DEFAULT_TEMPERATURE, mode: str = "forward", devices=None,
+             progress: bool = False) -> list[dict]:
+    """The estimator's value and gradient of ``objective`` with respect to traced ``key`` at each
+    design point of ``at`` (M,), all points' members in one batched run.  sigma: the smoothing
+    width (default a tenth of the key's value at the config, at least 1e-3); pairs, seeds (default:
+    smoothed 1..pairs, one per pair; exact and windowed [config's run.seed]); window_s: the
+    windowed estimator's window, s."""
+    from . import gradients  # JAX from here on
+
+    at = np.atleast_1d(np.asarray(at, float))
+    check_options(estimator, sigma=sigma, pairs=pairs, window_s=window_s, seeds=seeds, mode=mode)
+    obj = objectives.parse(cfg, objective)
+    objectives.window_of(cfg, window, obj)
+    wall0 = time.perf_counter()
+    warnings = []
+    horizon = differentiated_time(cfg, estimator, window_s)
+    if estimator in ("exact", "windowed") and horizon > EXACT_HORIZON_S + 1e-12:
+        what = "the relaxed start and the run" if estimator == "exact" else "each window"
+        warnings.append(f"{estimator}: tangents are carried over {horizon:g} s ({what}), past the {EXACT_HORIZON_S:g} s "
+                        "within which exact gradients were shown to equal finite differences: chaotic growth makes "
+                        "this derivative that of one realisation, not of the design (use --estimator smoothed)")
+    if estimator == "smoothed":
+        sigma = sigma if sigma is not None else max(1e-3, 0.1 * float(np.abs(at).max()))
+        eps = stratified_normals(pairs)
+        sd = list(seeds) if seeds is not None else list(range(1, pairs + 1))
+        rows = [[h + s * sigma * e, seed] for h in at for e, seed in zip(eps, sd) for s in (1.0, -1.0)]
+        rows = np.array(rows)
+        try:
+            member_configs(cfg, key, rows[:, 0])
+        except ConfigError as e:
+            raise ConfigError("--sigma", sigma, f"takes a member outside {key}'s valid range ({e})") from None
+        params_b, _ = gradients.member_params(cfg, [key, "run.seed"], rows)
+        run = gradients.design_run(cfg, params_b, devices=devices, progress=progress, desc="smoothed estimator")
+        J = np.array([float(objectives.evaluate(obj, cfg, run.steps["probes"][i], run.steps["wall_force"][i], window,
+                                                temperature)) for i in range(len(rows))])
+        status = np.array(run.status).reshape(len(at), pairs, 2)
+        J = J.reshape(len(at), pairs, 2)
+        out = []
+        for j, h in enumerate(at):
+            ok = (status[j] == "ok").all(axis=1)
+            res = {"at": float(h), "estimator": estimator, "sigma": sigma, "pairs": pairs, "seeds": sd,
+                   "members": 2 * pairs, "cost_forward_runs": float(2 * pairs), "warnings": list(warnings)}
+            if ok.sum() < 2:
+                res.update(value=None, grad=None, stderr=None, value_stderr=None, status="unstable",
+                           message=f"{int((~ok).sum())} of {pairs} pairs had an unstable member")
+            else:
+                g, se = smoothed_slope(eps[ok], sigma, J[j, ok, 0], J[j, ok, 1])
+                v, vse = _mean_se(J[j, ok].mean(axis=1))
+                res.update(value=v, grad=g, stderr=se, value_stderr=vse, status="ok",
+                           message="" if ok.all() else f"{int((~ok).sum())} pair(s) left out: a member was unstable")
+                res["samples"] = {"plus": J[j, :, 0].tolist(), "minus": J[j, :, 1].tolist(), "eps": eps.tolist()}
+            out.append(res)
+        wall = time.perf_counter() - wall0
+        for r in out:
+            r["wall_s"] = wall / len(out)
+        return out
+
+    sd = list(seeds) if seeds is not None else [int(cfg.run.seed)]
+    rows = np.array([[h, s] for h in at for s in sd])
+    if mode == "reverse":
+        res = gradients.reverse(cfg, [key, "run.seed"], objective, rows, window=window, temperature=temperature)
+        tangent_cost = 2.0 + TANGENT_COST  # a forward pass, its recomputation (remat) and the backward pass
+    else:
+        restart = 0
+        if estimator == "windowed":
+            restart = int(round(window_s / cfg.solver.dt))
+            if restart < 1:
+                raise ConfigError("--window-s", window_s, f"must be at least one step (solver.dt = {cfg.solver.dt:g} s)")
+        res = gradients.forward(cfg, [key], objective, rows[:, :1], window=window, temperature=temperature,
+                                devices=devices, progress=progress, seeds=rows[:, 1], tangent_restart=restart)
+        tangent_cost = TANGENT_COST
+    out = []
+    n = len(sd)
+    for j, h in enumerate(at):
+        rs = res[j * n: (j + 1) * n]
+        ok = [r for r in rs if r["status"] == "ok"]
+        r = {"at": float(h), "estimator": estimator, "seeds": sd, "members": n, "mode": mode,
+             "cost_forward_runs": n * (1 + tangent_cost), "warnings": list(warnings)}
+        if estimator == "windowed":
+            r["window_s"] = window_s
+        if not ok:
+            r.update(value=None, grad=None, stderr=None, value_stderr=None, status="unstable", message=rs[0]["message"])
+        else:
+            g, se = _mean_se([x["grad"][0] for x in ok])
+            v, vse = _mean_se([x["value"] for x in ok])
+            r.update(value=v, grad=g, stderr=se, value_stderr=vse, status="ok",
+                     message="" if len(ok) == n else f"{n - len(ok)} seed(s) left out: unstable")
+            if se is None:
+                r["stderr_note"] = "one realisation: give two or more --seeds for a standard error"
+            r["samples"] = {"grad": [x["grad"][0] for x in rs], "value": [x["value"] for x in rs]}
+        out.append(r)
+    wall = time.perf_counter() - wall0
+    for r in out:
+        r["wall_s"] = wall / len(out)
+    return out
