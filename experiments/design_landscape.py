@@ -205,17 +205,15 @@ def cmd_analyse(a) -> None:
     main_dir = os.path.join(a.runs, tag(a.l0))
     mem = member_objectives(main_dir)
     lines = []
-    # the landscape table
+    # the landscape table, and the finer resolution's members where that sweep has finished
+    conv_dir = os.path.join(a.runs, tag(0.02))
+    conv = member_objectives(conv_dir) if a.l0 != 0.02 and os.path.isfile(os.path.join(conv_dir, "sweep.csv")) else []
     with open(os.path.join(a.out, "landscape.csv"), "w") as fh:
         fh.write("l0,height,seed,status," + ",".join(OBJECTIVES) + "\n")
-        for l0, mm in [(a.l0, mem)] + [(l0, member_objectives(os.path.join(a.runs, tag(l0))))
-                                       for l0 in (0.02,) if l0 != a.l0 and os.path.isdir(os.path.join(a.runs, tag(l0)))]:
+        for l0, mm in ((a.l0, mem), (0.02, conv)):
             for m in mm:
                 fh.write(f"{l0:g},{m['height']:g},{m['seed']},{m['status']}," +
                          ",".join(f"{m.get(s, float('nan')):.2f}" for s in OBJECTIVES) + "\n")
-            if l0 != a.l0:
-                conv = mm
-    conv = [m for m in locals().get("conv", [])]
     lines.append(f"## Landscape: Case 2, l0 = {a.l0:g}, {len(mem)} member-runs of 10 s\n")
     lines.append("| objective | best height (mean curve), m | its mean, Pa | worst height, m | its mean, Pa | "
                  "noise floor (pooled std over seeds), Pa | noise / (max - min of the mean curve) |")

@@ -97,6 +97,7 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--remat", choices=["none", "chunk", "step", "both"], default="both", help="reverse mode: jax.checkpoint level")
     g.add_argument("--fd", type=float, default=None, metavar="H", help="also a central finite difference with step H (first --param)")
     g.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    cpu_devices_arg(g)
     o = sub.add_parser("optimize", help="projected Adam over one traced parameter, several starts at once")
     common(o, False)
     o.add_argument("--param", required=True, help="traced key, e.g. baffles.0.height")
@@ -137,9 +138,15 @@ def _member_count(args, extra) -> int:
         if not (isinstance(extra, dict) and "values" in extra):
             return 1
         return len(extra["values"]) * len(extra.get("seeds") or [0])
+    per_point = 1
+    if isinstance(extra, dict) and getattr(args, "estimator", "exact") == "smoothed":
+        per_point = 2 * extra.get("pairs", 1)
+    elif isinstance(extra, dict) and extra.get("seeds_list"):
+        per_point = len(extra["seeds_list"])
     if isinstance(extra, dict) and "starts" in extra:
-        return len(extra["starts"])
-    return 1
+        starts = extra["starts"]
+        return (starts if isinstance(starts, int) else len(starts)) * per_point
+    return per_point
 
 
 def _error(e: Exception) -> int:
@@ -192,7 +199,7 @@ def main(argv=None) -> int:
     import jax  # after validation, so a typo costs no start-up
 
     jax.config.update("jax_enable_x64", True)
-    if args.cmd in ("sweep", "optimize") and not getattr(args, "distributed", False):
+    if args.cmd in ("sweep", "optimize", "grad") and not getattr(args, "distributed", False):
         try:
             jax.config.update("jax_num_cpu_devices", cpu_device_count(args.cpu_devices, _member_count(args, extra)))
         except RuntimeError:  # JAX already started in this process (main() called from Python): its devices stay
@@ -262,7 +269,7 @@ def _check_design_args(args, cfg) -> dict:
     keys = args.param if isinstance(args.param, list) else [args.param]
     for k in keys:
         traced_key(cfg, k)
-    if args.cmd in ("sweep", "optimize") and args.cpu_devices < 0:
+    if args.cmd in ("sweep", "optimize", "grad") and args.cpu_devices < 0:
         raise ConfigError("--cpu-devices", args.cpu_devices, "must be >= 0 (0: one per core)")
     if args.cmd == "sweep":
         extra["values"] = parse_values(args.values)
@@ -326,7 +333,8 @@ def _design(args, cfg, extra) -> int:
 
         if jax.process_index() == 0 and not args.no_plot:
             plot.plot_sweep(args.out)
-        print(f"mpsjax: sweep of {args.param} over {len(res['values'])} values in {res['wall_s']:.1f} s "
+        what = (f"{len(extra['values'])} values x {len(extra['seeds'])} seeds" if extra["seeds"] else f"{len(res['values'])} values")
+        print(f"mpsjax: sweep of {args.param} over {what} in {res['wall_s']:.1f} s "
               f"(batch {res['batch']}, {len(res['devices'])} device(s)); {res['failed']} unstable; output in {args.out}",
               file=sys.stderr)
         for m in res["members"]:

@@ -89,7 +89,8 @@ def optimize(cfg: Config, key: str, objective: str, bounds: tuple[float, float],
     state = opt.init(x)
     history, wall0, cost, warnings = [], time.perf_counter(), 0.0, []
     for it in range(iters + 1):  # the last evaluation is of the final point (no step after it)
-        res = estimators.estimate(cfg, key, objective, x, estimator, window=window, temperature=temperature, **opts)
+        res = estimators.estimate(cfg, key, objective, x, estimator, window=window, temperature=temperature,
+                                  progress=progress, **opts)
         g = np.array([r["grad"] if r["status"] == "ok" else 0.0 for r in res])
         cost += sum(r["cost_forward_runs"] for r in res)
         for w in res[0]["warnings"]:
