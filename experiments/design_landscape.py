@@ -149,6 +149,18 @@ def member_objectives(sweep_dir: str) -> list[dict]:
     return out
 
 
+# Student's t, 97.5 % quantile, by degrees of freedom (an interval from a few pairs or seeds)
+T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228,
+        12: 2.179, 15: 2.131, 20: 2.086, 30: 2.042}
+
+
+def t975(dof: int) -> float:
+    """Student's t 97.5 % quantile for dof degrees of freedom (the next tabulated dof below; 1.96 past 30)."""
+    if dof < 1:
+        return float("inf")
+    return T975[max(k for k in T975 if k <= dof)] if dof <= 30 else 1.96
+
+
 def kernel_slope(h, J, at, sigma):
     """Slope at each of ``at`` of a local linear regression of J on h with Gaussian weights of width sigma."""
     out = []
@@ -197,6 +209,8 @@ def landscape_stats(mem, spec):
 
 def cmd_analyse(a) -> None:
     import matplotlib
+
+    from mpsjax import estimators
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -250,7 +264,8 @@ def cmd_analyse(a) -> None:
             if e["objective"] != spec:
                 continue
             label = e["estimator"] + (f" W={e['window_s']:g} s" if e["estimator"] == "windowed" else "")
-            for p in e["points"]:
+            for p in e["points"]:  # the cost as the library counts it now (runs stored before a re-measured constant)
+                p["cost_forward_runs"] = estimators.cost(e["estimator"], p["members"], p.get("mode", "forward"))
                 est_rows.append((label, p))
     at = np.array(sorted({p["at"] for _, p in est_rows})) if est_rows else np.array(EST_HEIGHTS)
     ref = kernel_slope(h, J, at, SIGMA)
@@ -259,7 +274,8 @@ def cmd_analyse(a) -> None:
     lo, hi = np.percentile(boot, [2.5, 97.5], axis=0)
     lines.append(f"\n## Estimators against the landscape's smoothed slope ({spec}, sigma = {SIGMA} m)\n")
     lines.append("Reference: slope of the Gaussian-weighted local linear fit of all members (width sigma), "
-                 "95 % bootstrap band. An estimator's interval is grad +- 1.96 standard errors (none: a point).\n")
+                 "95 % bootstrap band. An estimator's interval is grad +- t(0.975, dof) standard errors, Student's t over its "
+                 "pairs or seeds (none: a point).\n")
     lines.append("| estimator | height, m | reference slope, Pa/m [95 %] | estimate, Pa/m | stderr | sign ok (where reference "
                  "beyond 2 se) | intervals overlap | cost, forward-run equivalents |")
     lines.append("|---|---|---|---|---|---|---|---|")
@@ -269,11 +285,19 @@ def cmd_analyse(a) -> None:
         for label, p in est_rows:
             k = int(np.argmin(np.abs(at - p["at"])))
             g, se = p["grad"], p["stderr"]
-            if g is None:
-                continue
             checked = abs(ref[k]) > 2 * ref_se[k]
+            if g is None:  # no gradient (the tangent overflowed, or the runs failed): fails both checks
+                v = verdict.setdefault(label, {"checked": 0, "sign_ok": 0, "overlap": 0, "n": 0, "cost": 0.0})
+                v["n"] += 1
+                v["checked"] += int(checked)
+                v["cost"] += p["cost_forward_runs"]
+                fh.write(f"{label},{p['at']:g},{ref[k]:.1f},{lo[k]:.1f},{hi[k]:.1f},,,{int(checked)},0,0,{p['cost_forward_runs']:g}\n")
+                lines.append(f"| {label} | {p['at']:.3f} | {ref[k]:.0f} [{lo[k]:.0f}, {hi[k]:.0f}] | none ({p['status']}) | - | "
+                             f"{'NO' if checked else '-'} | NO | {p['cost_forward_runs']:g} |")
+                continue
             sign_ok = (np.sign(g) == np.sign(ref[k])) if checked else None
-            e_lo, e_hi = (g - 1.96 * se, g + 1.96 * se) if se is not None else (g, g)
+            half = t975(p.get("dof", 0)) * se if se is not None else 0.0
+            e_lo, e_hi = g - half, g + half
             overlap = bool(e_hi >= lo[k] and e_lo <= hi[k])
             v = verdict.setdefault(label, {"checked": 0, "sign_ok": 0, "overlap": 0, "n": 0, "cost": 0.0})
             v["n"] += 1
@@ -333,9 +357,12 @@ def cmd_analyse(a) -> None:
     a2.plot(grid, kernel_slope(h, J, grid, SIGMA), "C0-", label="reference slope (landscape)")
     for j, label in enumerate(verdict):
         pts = [(p["at"], p["grad"], p["stderr"] or 0.0) for lb, p in est_rows if lb == label and p["grad"] is not None]
+        if not pts:
+            a2.plot([], [], " ", label=f"{label}: no gradient (tangent overflow)")
+            continue
         x, g, s = (np.array(v) for v in zip(*pts))
         off = (j - len(verdict) / 2) * 0.002
-        a2.errorbar(x + off, g, yerr=1.96 * s, fmt="o", ms=4, capsize=2, label=label, color=f"C{j + 1}")
+        a2.errorbar(x + off, g, yerr=s, fmt="o", ms=4, capsize=2, label=label + " (+- 1 stderr)", color=f"C{j + 1}")
     a2.axhline(0, color="k", lw=0.5)
     sl = kernel_slope(h, J, grid, SIGMA)
     a2.set_ylim(min(-3 * np.abs(sl).max(), -1), 3 * np.abs(sl).max() + 1)

@@ -372,14 +372,23 @@ def _design(args, cfg, extra) -> int:
                        f"exact: tangents carried over {horizon:g} s, past the {estimators.EXACT_HORIZON_S:g} s within "
                        "which exact gradients were shown to hold (use --estimator smoothed)"],
                    "temperature": extra["temperature"], "window": extra["window"], "status": r["status"], "message": r["message"]}
+        import math
+
+        import numpy as np
+
+        if out.get("grad") is not None and not all(map(math.isfinite, np.atleast_1d(out["grad"]))):
+            out.update(grad=None, status="diverged", message="the tangent overflowed: the derivative grew past the "
+                       f"floating-point range ({cfg.solver.precision}); no gradient is reported")
         for w in out.get("warnings") or []:
             print(f"mpsjax: warning: {w}", file=sys.stderr)
+        if out["status"] != "ok":
+            print(f"mpsjax: {out['status']}: {out['message']}", file=sys.stderr)
         if args.fd is not None:
             fd = gradients.finite_difference(cfg, args.param[0], args.objective, args.fd, **kw)
             out["fd"], out["fd_h"] = fd["fd"], args.fd
         out["wall_s"] = time.perf_counter() - t0
         print(json.dumps(out))
-        return 0 if r["status"] == "ok" else 3
+        return 0 if out["status"] == "ok" else 3
     from . import optimize, plot
 
     res = optimize.optimize(cfg, args.param, args.objective, extra["bounds"], extra["starts"], iters=args.iters, lr=args.lr,

@@ -4,9 +4,12 @@ one run stops meaning anything (the particle dynamics are chaotic: a tangent gro
 
 Each estimator returns, per design point h (a value of one traced key), a dict with ``value``
 (the objective's estimate), ``grad`` (d value / d h), ``stderr`` (of grad; None where one
-realisation gives no spread), ``value_stderr``, ``cost_forward_runs`` (forward-run equivalents:
+realisation gives no spread), ``dof`` (its degrees of freedom: a 95 % interval is
+grad +- t_{0.975, dof} stderr, Student's t, since a few pairs or seeds estimate it),
+``value_stderr``, ``cost_forward_runs`` (forward-run equivalents:
 primal member-runs, a tangent counted as :data:`TANGENT_COST` of one), ``members``, ``status``
-and ``warnings``.
+and ``warnings``.  Status: 'ok'; 'unstable' (a run failed a check); 'diverged' (the runs
+finished but a tangent left the floating-point range: no gradient is reported).
 
 * ``exact`` — forward mode (:func:`mpsjax.gradients.forward`) of the whole run, relaxed start
   included, averaged over ``seeds`` (realisations, ``run.seed``).  Shown to agree with finite
@@ -42,8 +45,9 @@ from .traced import member_configs
 ESTIMATORS = ("exact", "smoothed", "windowed")
 EXACT_HORIZON_S = 1.0  # s of differentiated time (relaxed start + run) within which forward and reverse
 # mode were shown to equal finite differences (experiments/gradient_horizon.py: 0.5-2 s, by scene)
-TANGENT_COST = 1.5  # forward-run equivalents of one tangent direction beside its primal (measured:
-# experiments/results/design/README.md, "cost of a tangent")
+TANGENT_COST = 0.9  # forward-run equivalents of one tangent direction beside its primal: a forward-mode
+# member-run cost 1.9 primal member-runs (Case 2, l0 = 0.03, 10 s, 2 CPU devices: 12 forward-mode members
+# 472 s against 48 primal members 1005 s; experiments/results/design/README.md)
 DEFAULT_PAIRS = 4
 DEFAULT_WINDOW_S = 0.5
 
@@ -99,6 +103,15 @@ def _mean_se(x) -> tuple[float, float | None]:
     return float(x.mean()), (float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else None)
 
 
+def cost(estimator: str, members: int, mode: str = "forward") -> float:
+    """Forward-run equivalents of one point's members: smoothed, one per member; exact and
+    windowed, a primal and a tangent per member (reverse mode: a forward pass, its recomputation
+    and a backward pass of about a tangent's cost)."""
+    if estimator == "smoothed":
+        return float(members)
+    return members * ((2.0 if mode == "reverse" else 1.0) + TANGENT_COST)
+
+
 def differentiated_time(cfg: Config, estimator: str, window_s: float | None) -> float:
     """Seconds of dynamics a tangent is carried over: exact, the relaxed start and the run;
     windowed, one window."""
@@ -150,14 +163,14 @@ def estimate(cfg: Config, key: str, objective: str, at, estimator: str = "exact"
         for j, h in enumerate(at):
             ok = (status[j] == "ok").all(axis=1)
             res = {"at": float(h), "estimator": estimator, "sigma": sigma, "pairs": pairs, "seeds": sd,
-                   "members": 2 * pairs, "cost_forward_runs": float(2 * pairs), "warnings": list(warnings)}
+                   "members": 2 * pairs, "cost_forward_runs": cost(estimator, 2 * pairs), "warnings": list(warnings)}
             if ok.sum() < 2:
                 res.update(value=None, grad=None, stderr=None, value_stderr=None, status="unstable",
                            message=f"{int((~ok).sum())} of {pairs} pairs had an unstable member")
             else:
                 g, se = smoothed_slope(eps[ok], sigma, J[j, ok, 0], J[j, ok, 1])
                 v, vse = _mean_se(J[j, ok].mean(axis=1))
-                res.update(value=v, grad=g, stderr=se, value_stderr=vse, status="ok",
+                res.update(value=v, grad=g, stderr=se, value_stderr=vse, dof=int(ok.sum()) - 1, status="ok",
                            message="" if ok.all() else f"{int((~ok).sum())} pair(s) left out: a member was unstable")
                 res["samples"] = {"plus": J[j, :, 0].tolist(), "minus": J[j, :, 1].tolist(), "eps": eps.tolist()}
             out.append(res)
@@ -170,7 +183,6 @@ def estimate(cfg: Config, key: str, objective: str, at, estimator: str = "exact"
     rows = np.array([[h, s] for h in at for s in sd])
     if mode == "reverse":
         res = gradients.reverse(cfg, [key, "run.seed"], objective, rows, window=window, temperature=temperature)
-        tangent_cost = 2.0 + TANGENT_COST  # a forward pass, its recomputation (remat) and the backward pass
     else:
         restart = 0
         if estimator == "windowed":
@@ -179,22 +191,30 @@ def estimate(cfg: Config, key: str, objective: str, at, estimator: str = "exact"
                 raise ConfigError("--window-s", window_s, f"must be at least one step (solver.dt = {cfg.solver.dt:g} s)")
         res = gradients.forward(cfg, [key], objective, rows[:, :1], window=window, temperature=temperature,
                                 devices=devices, progress=progress, seeds=rows[:, 1], tangent_restart=restart)
-        tangent_cost = TANGENT_COST
     out = []
     n = len(sd)
     for j, h in enumerate(at):
         rs = res[j * n: (j + 1) * n]
         ok = [r for r in rs if r["status"] == "ok"]
         r = {"at": float(h), "estimator": estimator, "seeds": sd, "members": n, "mode": mode,
-             "cost_forward_runs": n * (1 + tangent_cost), "warnings": list(warnings)}
+             "cost_forward_runs": cost(estimator, n, mode), "warnings": list(warnings)}
         if estimator == "windowed":
             r["window_s"] = window_s
+        finite = [x for x in ok if math.isfinite(x["grad"][0])]
         if not ok:
             r.update(value=None, grad=None, stderr=None, value_stderr=None, status="unstable", message=rs[0]["message"])
+        elif len(finite) < len(ok):  # the runs finished; their tangent left the floating-point range
+            v, vse = _mean_se([x["value"] for x in ok])
+            r.update(value=v, grad=None, stderr=None, value_stderr=vse, status="diverged",
+                     message=f"the tangent overflowed ({cfg.solver.precision}) in {len(ok) - len(finite)} of {len(ok)} "
+                             f"realisation(s): the derivative grew past the floating-point range over "
+                             f"{horizon:g} s of differentiated time (chaotic growth); no gradient is reported")
+            r["samples"] = {"grad": [x["grad"][0] if math.isfinite(x["grad"][0]) else None for x in rs],
+                            "value": [x["value"] for x in rs]}
         else:
             g, se = _mean_se([x["grad"][0] for x in ok])
             v, vse = _mean_se([x["value"] for x in ok])
-            r.update(value=v, grad=g, stderr=se, value_stderr=vse, status="ok",
+            r.update(value=v, grad=g, stderr=se, value_stderr=vse, dof=len(ok) - 1, status="ok",
                      message="" if len(ok) == n else f"{n - len(ok)} seed(s) left out: unstable")
             if se is None:
                 r["stderr_note"] = "one realisation: give two or more --seeds for a standard error"

@@ -110,7 +110,7 @@ def optimize(cfg: Config, key: str, objective: str, bounds: tuple[float, float],
             break
         upd, state = opt.update(g, state, x)
         x = np.asarray(optax.projections.projection_box(optax.apply_updates(x, upd), lo, hi))
-    ok = [h for h in history if h["status"] == "ok" and h["objective"] is not None]
+    ok = [h for h in history if h["status"] in ("ok", "diverged") and h["objective"] is not None]
     best = min(ok, key=lambda h: h["objective"]) if ok else None
     out = {"key": key, "objective": objective, "bounds": [lo, hi], "iterations": iters, "lr": lr,
            "temperature": temperature, "estimator": estimator, "estimator_options": opts, "cost_forward_runs": cost,
