@@ -355,6 +355,8 @@ def cmd_analyse(a) -> None:
     kb = bootstrap(h, J, lambda hh, jj: kernel_slope(hh, jj, grid, SIGMA), n=300)
     a2.fill_between(grid, *np.percentile(kb, [2.5, 97.5], axis=0), color="C0", alpha=0.2)
     a2.plot(grid, kernel_slope(h, J, grid, SIGMA), "C0-", label="reference slope (landscape)")
+    sl = kernel_slope(h, J, grid, SIGMA)
+    ylim = (min(-3 * np.abs(sl).max(), -1), 3 * np.abs(sl).max() + 1)
     for j, label in enumerate(verdict):
         pts = [(p["at"], p["grad"], p["stderr"] or 0.0) for lb, p in est_rows if lb == label and p["grad"] is not None]
         if not pts:
@@ -362,10 +364,11 @@ def cmd_analyse(a) -> None:
             continue
         x, g, s = (np.array(v) for v in zip(*pts))
         off = (j - len(verdict) / 2) * 0.002
-        a2.errorbar(x + off, g, yerr=s, fmt="o", ms=4, capsize=2, label=label + " (+- 1 stderr)", color=f"C{j + 1}")
+        off_axis = int(np.sum((g < ylim[0]) | (g > ylim[1])))
+        a2.errorbar(x + off, g, yerr=s, fmt="o", ms=4, capsize=2, color=f"C{j + 1}",
+                    label=label + " (+- 1 stderr)" + (f"; {off_axis} of {len(g)} off the axis" if off_axis else ""))
     a2.axhline(0, color="k", lw=0.5)
-    sl = kernel_slope(h, J, grid, SIGMA)
-    a2.set_ylim(min(-3 * np.abs(sl).max(), -1), 3 * np.abs(sl).max() + 1)
+    a2.set_ylim(*ylim)
     a2.set_xlabel("baffle height, m")
     a2.set_ylabel("d/dh, Pa/m")
     a2.legend(fontsize=8)

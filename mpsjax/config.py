@@ -674,7 +674,8 @@ are static: each value is one compilation. `fluid.density`, `fluid.viscosity`, `
 `solver.gamma`, `solver.compressibility` (and the relaxed start's damping) are traced leaves of
 `Params`, and so are the motion's amplitudes, frequency, phases, ramp, duration and centre and the
 baffles' `x_start`, `length` and `height`: one compilation serves every value, and `vmap`, `jvp`
-and `grad` act on them. Only `motion.kind` of the motion is static. The traced keys are the ones
+and `grad` act on them. `run.seed` (the realisation) is traced too, so that one batch holds
+several realisations; its derivative is zero. Only `motion.kind` of the motion is static. The traced keys are the ones
 `mpsjax sweep`, `grad` and `optimize` accept; a static key given to them is refused with exit
 code 2, naming it. One table decides which keys are traced: `TRACED` in `mpsjax/traced.py` (also
 `mpsjax.TRACED`)."""
