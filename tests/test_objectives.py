@@ -41,3 +41,42 @@ def test_parse_and_window_errors():
             objectives.parse(cfg, bad)
     with pytest.raises(ConfigError, match="--window"):
         objectives.window_of(cfg, (0.5, 0.1))
+
+
+def test_cyclepeak_and_combined_are_means_of_cycle_maxima():
+    """Reference: the definitions. A synthetic P1 row series with one known maximum per forcing cycle
+    (T = 2 pi / omega): cyclepeak -> the mean of the maxima of the whole cycles after SKIP_CYCLES
+    as tau -> 0; combined = the weighted sum of the probes' cyclepeaks; a window with no whole cycle
+    is refused; evaluate (per step) equals evaluate_rows on the box-filtered rows."""
+    cfg = config.loads(SMALL_TANK + '[motion]\nkind = "roll"\nroll_amplitude = 1.0\nfrequency = 4.0\n'
+                       '[[probes]]\nname = "P1"\nposition = [0.0, 0.05]\n[[probes]]\nname = "P2"\nposition = [0.0, 0.1]\n'
+                       ).with_overrides({"run.end_time": 10.0})
+    T = objectives.period(cfg)
+    t = (np.arange(2000) + 0.5) * 0.005
+    k = np.floor(t / T).astype(int)
+    peaks = 1000.0 + 100.0 * np.arange(k.max() + 1)  # cycle k peaks at 1000 + 100 k
+    phase = (t / T) % 1.0
+    p1 = peaks[k] * np.exp(-((phase - 0.5) / 0.02) ** 2)
+    rows = np.stack([p1, 0.5 * p1], axis=1)
+    cyc = objectives.cycles(cfg, objectives.window_of(cfg, None, objectives.parse(cfg, "cyclepeak:P1")))
+    assert [round(a / T) for a, _ in cyc] == [2, 3, 4, 5]  # 6.37 cycles in 10 s; the first 2 left out
+    want = np.mean([r[(t >= a) & (t < b)].max() for a, b in cyc for r in [p1]])
+    got = float(objectives.evaluate_rows(objectives.parse(cfg, "cyclepeak:P1"), cfg, rows, t, temperature=0.01))
+    assert got == pytest.approx(want, abs=0.5) and want == pytest.approx(np.mean(peaks[2:6]), rel=5e-3)
+    comb = float(objectives.evaluate_rows(objectives.parse(cfg, "combined:2*P1+P2"), cfg, rows, t, temperature=0.01))
+    assert comb == pytest.approx(2.5 * want, abs=1.5)
+    with pytest.raises(ConfigError, match="--window.*whole forcing cycle"):
+        objectives.window_of(cfg, (0.1, 1.0), objectives.parse(cfg, "cyclepeak:P1"))
+    with pytest.raises(ConfigError, match="run.end_time"):
+        objectives.window_of(cfg.with_overrides({"run.end_time": 3.0}), None, objectives.parse(cfg, "cyclepeak:P1"))
+    for bad in ("combined:P1+-1*P2", "combined:P1+Q", "combined:", "cyclepeak:P7"):
+        with pytest.raises(ConfigError, match="--objective"):
+            objectives.parse(cfg, bad)
+    with pytest.raises(ConfigError, match="periodic motion"):
+        objectives.parse(config.loads(SMALL_TANK + '[[probes]]\nname = "P1"\nposition = [0.0, 0.05]\n'), "cyclepeak:P1")
+    # per step: 5 steps per row at dt = 1e-3 and output_interval 5 ms
+    steps = np.repeat(rows, 5, axis=0)
+    c2 = cfg.with_overrides({"solver.dt": 1e-3})
+    a = float(objectives.evaluate(objectives.parse(c2, "cyclepeak:P1"), c2, steps, np.zeros((len(steps), 2))))
+    b = float(objectives.evaluate_rows(objectives.parse(c2, "cyclepeak:P1"), c2, rows, t))
+    assert a == pytest.approx(b, rel=1e-12)

@@ -207,3 +207,36 @@ def test_sweep_cli_exits_3_when_a_member_fails(tmp_path, capsys):
     assert code == 3, err
     assert "motion.roll_amplitude = 30: " in err and "unstable at step" in err and "1 unstable" in err
     assert (tmp_path / "o" / "members" / "001" / "failure.vtp").exists()
+
+
+def test_sweep_over_values_and_seeds(tmp_path):
+    """--seeds: every value with every seed, value-major; sweep.csv gains a seed column that the
+    plot reads; each member equals a run of its value with its run.seed (the realisation)."""
+    from mpsjax import config, plot
+
+    from scenes import SMALL_TANK
+
+    cfg = config.loads(SMALL_TANK + '[[probes]]\nname = "P1"\nposition = [0.0, 0.05]\n').with_overrides(
+        {"run.end_time": 0.03, "run.progress": False})
+    out = str(tmp_path / "sw")
+    code = cli.main(["sweep", str(_write(tmp_path, cfg)), "--param", "fluid.density", "--values", "1000,1100",
+                     "--seeds", "2", "--out", out, "--no-plot"])
+    assert code == 0
+    tab = plot.read_sweep_csv(os.path.join(out, "sweep.csv"))
+    assert tab["values"].tolist() == [1000, 1000, 1100, 1100] and tab["seeds"].tolist() == [1, 2, 1, 2]
+    assert plot.plot_sweep(out)
+    ser = io.read_series(os.path.join(out, "members", "003", "series.csv"))
+    ref = simulate.run(cfg.with_overrides({"fluid.density": 1100.0, "run.seed": 2}))["series"]
+    np.testing.assert_allclose(ser["P1"], ref["P1"], rtol=1e-6)
+    summ = json.load(open(os.path.join(out, "members", "001", "summary.json")))
+    assert summ["status"] == "ok"
+    with pytest.raises(ConfigError, match="--seeds"):
+        sweep.sweep(cfg, "fluid.density", [1000.0], seeds=[1, 1])
+
+
+def _write(tmp_path, cfg):
+    from mpsjax.config import to_toml
+
+    p = tmp_path / "cfg.toml"
+    p.write_text(to_toml(cfg))
+    return p
