@@ -330,6 +330,32 @@ def cmd_analyse(a) -> None:
         within = [abs(x - best_mean) <= spacing + 1e-9 for x in finals]
         lines.append(f"Starts that end within one spacing of the best: {sum(within)}/{len(within)}.")
         summary["optimize"] = {"finals": finals, "best": o["best"], "cost": o["cost_forward_runs"], "within": within}
+    # the confirmation of the chosen height and its neighbours at a finer resolution
+    for l0c in (0.01,):
+        cdir = os.path.join(a.runs, f"confirm_{tag(l0c)}")
+        if not os.path.isfile(os.path.join(cdir, "sweep.csv")):
+            continue
+        cm = member_objectives(cdir)
+        wall = json.load(open(os.path.join(cdir, "summary.json")))["wall_s"]
+        lines.append(f"\n## Confirmation at l0 = {l0c:g}: the chosen height and its two neighbours\n")
+        lines.append(f"{len(cm)} member-runs of 10 s (seed {', '.join(str(m['seed']) for m in cm)}), {wall / 60:.1f} min "
+                     f"on 2 cores. One realisation each: its noise is about the landscape's noise floor.\n")
+        lines.append(f"| objective | height, m | l0 = {l0c:g} | l0 = {a.l0:g}, mean over seeds | ranking at l0 = {l0c:g} "
+                     f"(lowest first) | ranking at l0 = {a.l0:g} |")
+        lines.append("|---|---|---|---|---|---|")
+        conf = {}
+        for spec in OBJECTIVES[:3]:
+            hh = np.array([m["height"] for m in cm if m["status"] == "ok"])
+            jj = np.array([m[spec] for m in cm if m["status"] == "ok"])
+            hs, Js, us, ms, _, _ = landscape_stats(mem, spec)
+            coarse = [float(ms[np.argmin(np.abs(us - x))]) for x in hh]
+            r_f = ", ".join(f"{hh[i]:.3f}" for i in np.argsort(jj))
+            r_c = ", ".join(f"{hh[i]:.3f}" for i in np.argsort(coarse))
+            for x, v, c in zip(hh, jj, coarse):
+                lines.append(f"| {spec} | {x:.3f} | {v:.0f} | {c:.0f} | {r_f} | {r_c} |")
+            conf[spec] = {"heights": hh.tolist(), "fine": jj.tolist(), "coarse": coarse, "same_ranking": r_f == r_c,
+                          "best_fine": float(hh[np.argmin(jj)])}
+        summary["confirm"] = {"l0": l0c, "wall_s": wall, "objectives": conf}
     with open(os.path.join(a.out, "summary.json"), "w") as fh:
         json.dump({"objectives": summary, "estimators": verdict}, fh, indent=1)
     with open(os.path.join(a.out, "README.md"), "w") as fh:
