@@ -344,16 +344,16 @@ def cmd_analyse(a) -> None:
                      f"(lowest first) | ranking at l0 = {a.l0:g} |")
         lines.append("|---|---|---|---|---|---|")
         conf = {}
-        for spec in OBJECTIVES[:3]:
+        for cspec in OBJECTIVES[:3]:
             hh = np.array([m["height"] for m in cm if m["status"] == "ok"])
-            jj = np.array([m[spec] for m in cm if m["status"] == "ok"])
-            hs, Js, us, ms, _, _ = landscape_stats(mem, spec)
+            jj = np.array([m[cspec] for m in cm if m["status"] == "ok"])
+            hs, Js, us, ms, _, _ = landscape_stats(mem, cspec)
             coarse = [float(ms[np.argmin(np.abs(us - x))]) for x in hh]
             r_f = ", ".join(f"{hh[i]:.3f}" for i in np.argsort(jj))
             r_c = ", ".join(f"{hh[i]:.3f}" for i in np.argsort(coarse))
             for x, v, c in zip(hh, jj, coarse):
-                lines.append(f"| {spec} | {x:.3f} | {v:.0f} | {c:.0f} | {r_f} | {r_c} |")
-            conf[spec] = {"heights": hh.tolist(), "fine": jj.tolist(), "coarse": coarse, "same_ranking": r_f == r_c,
+                lines.append(f"| {cspec} | {x:.3f} | {v:.0f} | {c:.0f} | {r_f} | {r_c} |")
+            conf[cspec] = {"heights": hh.tolist(), "fine": jj.tolist(), "coarse": coarse, "same_ranking": r_f == r_c,
                           "best_fine": float(hh[np.argmin(jj)])}
         summary["confirm"] = {"l0": l0c, "wall_s": wall, "objectives": conf}
     with open(os.path.join(a.out, "summary.json"), "w") as fh:
