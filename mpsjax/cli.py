@@ -141,8 +141,8 @@ def _member_count(args, extra) -> int:
     per_point = 1
     if isinstance(extra, dict) and getattr(args, "estimator", "exact") == "smoothed":
         per_point = 2 * extra.get("pairs", 1)
-    elif isinstance(extra, dict) and extra.get("seeds_list"):
-        per_point = len(extra["seeds_list"])
+    elif isinstance(extra, dict) and extra.get("seeds"):
+        per_point = len(extra["seeds"])
     if isinstance(extra, dict) and "starts" in extra:
         starts = extra["starts"]
         return (starts if isinstance(starts, int) else len(starts)) * per_point
@@ -295,12 +295,12 @@ def _check_design_args(args, cfg) -> dict:
         extra["window"] = None
     from . import estimators
 
-    extra["seeds_list"] = None if args.seeds is None else parse_seeds(cfg, args.seeds)
+    extra["seeds"] = None if args.seeds is None else parse_seeds(cfg, args.seeds)
     pairs = args.pairs
     if args.estimator == "smoothed" and pairs is None:
-        pairs = len(extra["seeds_list"]) if extra["seeds_list"] else estimators.DEFAULT_PAIRS
+        pairs = len(extra["seeds"]) if extra["seeds"] else estimators.DEFAULT_PAIRS
     estimators.check_options(args.estimator, sigma=args.sigma, pairs=pairs, window_s=args.window_s,
-                             seeds=extra["seeds_list"], mode=getattr(args, "mode", "forward"))
+                             seeds=extra["seeds"], mode=getattr(args, "mode", "forward"))
     for opt, v, only in (("--sigma", args.sigma, "smoothed"), ("--pairs", args.pairs, "smoothed"),
                          ("--window-s", args.window_s, "windowed")):
         if v is not None and args.estimator != only:
@@ -353,7 +353,7 @@ def _design(args, cfg, extra) -> int:
         if one:
             at = float(problem.get_param(problem.params_of(cfg), args.param[0]))
             r = estimators.estimate(cfg, args.param[0], args.objective, [at], args.estimator, sigma=args.sigma,
-                                    pairs=extra["pairs"], seeds=extra["seeds_list"],
+                                    pairs=extra["pairs"], seeds=extra["seeds"],
                                     window_s=args.window_s or estimators.DEFAULT_WINDOW_S, mode=args.mode,
                                     progress=_progress(args, cfg), **kw)[0]
             out = {"param": args.param[0], "objective": args.objective, **{k: v for k, v in r.items() if k != "samples"},
@@ -363,14 +363,11 @@ def _design(args, cfg, extra) -> int:
                 r = gradients.forward(cfg, args.param, args.objective, progress=_progress(args, cfg), **kw)[0]
             else:
                 r = gradients.reverse(cfg, args.param, args.objective, remat=args.remat, **kw)[0]
-            horizon = cfg.run.settle_time + cfg.run.end_time
             out = {"param": args.param, "objective": args.objective, "estimator": "exact", "mode": args.mode,
                    "at": r["values"], "value": r["value"], "grad": r["grad"], "stderr": None,
                    "stderr_note": "one realisation: a standard error needs one --param and two or more --seeds",
-                   "cost_forward_runs": 1 + estimators.TANGENT_COST * (len(args.param) if args.mode == "forward" else 1),
-                   "warnings": [] if horizon <= estimators.EXACT_HORIZON_S else [
-                       f"exact: tangents carried over {horizon:g} s, past the {estimators.EXACT_HORIZON_S:g} s within "
-                       "which exact gradients were shown to hold (use --estimator smoothed)"],
+                   "cost_forward_runs": estimators.cost("exact", 1, args.mode, directions=len(args.param)),
+                   "warnings": estimators.horizon_warnings(cfg, "exact"),
                    "temperature": extra["temperature"], "window": extra["window"], "status": r["status"], "message": r["message"]}
         import math
 
@@ -394,7 +391,7 @@ def _design(args, cfg, extra) -> int:
     res = optimize.optimize(cfg, args.param, args.objective, extra["bounds"], extra["starts"], iters=args.iters, lr=args.lr,
                             window=extra["window"], temperature=extra["temperature"], out_dir=args.out,
                             progress=cfg.run.progress, estimator=args.estimator, sigma=args.sigma, pairs=extra["pairs"],
-                            seeds=extra["seeds_list"], window_s=args.window_s)
+                            seeds=extra["seeds"], window_s=args.window_s)
     if args.out is not None:
         import os
 

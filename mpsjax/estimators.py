@@ -103,13 +103,28 @@ def _mean_se(x) -> tuple[float, float | None]:
     return float(x.mean()), (float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else None)
 
 
-def cost(estimator: str, members: int, mode: str = "forward") -> float:
+def cost(estimator: str, members: int, mode: str = "forward", directions: int = 1) -> float:
     """Forward-run equivalents of one point's members: smoothed, one per member; exact and
-    windowed, a primal and a tangent per member (reverse mode: a forward pass, its recomputation
-    and a backward pass of about a tangent's cost)."""
+    windowed, a primal and one tangent per direction per member (reverse mode: a forward pass,
+    its recomputation and a backward pass of about a tangent's cost, for any number of
+    directions)."""
     if estimator == "smoothed":
         return float(members)
-    return members * ((2.0 if mode == "reverse" else 1.0) + TANGENT_COST)
+    if mode == "reverse":
+        return members * (2.0 + TANGENT_COST)
+    return members * (1.0 + directions * TANGENT_COST)
+
+
+def horizon_warnings(cfg: Config, estimator: str, window_s: float | None = None) -> list[str]:
+    """The warning (a list of 0 or 1 lines) that exact or windowed tangents are carried past
+    EXACT_HORIZON_S."""
+    horizon = differentiated_time(cfg, estimator, window_s)
+    if estimator not in ("exact", "windowed") or horizon <= EXACT_HORIZON_S + 1e-12:
+        return []
+    what = "the relaxed start and the run" if estimator == "exact" else "each window"
+    return [f"{estimator}: tangents are carried over {horizon:g} s ({what}), past the {EXACT_HORIZON_S:g} s "
+            "within which exact gradients were shown to equal finite differences: chaotic growth makes "
+            "this derivative that of one realisation, not of the design (use --estimator smoothed)"]
 
 
 def differentiated_time(cfg: Config, estimator: str, window_s: float | None) -> float:
@@ -136,13 +151,8 @@ def estimate(cfg: Config, key: str, objective: str, at, estimator: str = "exact"
     obj = objectives.parse(cfg, objective)
     objectives.window_of(cfg, window, obj)
     wall0 = time.perf_counter()
-    warnings = []
     horizon = differentiated_time(cfg, estimator, window_s)
-    if estimator in ("exact", "windowed") and horizon > EXACT_HORIZON_S + 1e-12:
-        what = "the relaxed start and the run" if estimator == "exact" else "each window"
-        warnings.append(f"{estimator}: tangents are carried over {horizon:g} s ({what}), past the {EXACT_HORIZON_S:g} s "
-                        "within which exact gradients were shown to equal finite differences: chaotic growth makes "
-                        "this derivative that of one realisation, not of the design (use --estimator smoothed)")
+    warnings = horizon_warnings(cfg, estimator, window_s)
     if estimator == "smoothed":
         sigma = sigma if sigma is not None else max(1e-3, 0.1 * float(np.abs(at).max()))
         eps = stratified_normals(pairs)
