@@ -18,41 +18,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(HERE)
+import _common
 
-RUN = r"""
-import csv, json, sys, tempfile
-import jax
-jax.config.update("jax_enable_x64", True)
-import numpy as np
-from mpsjax import config, simulate
-simulate.enable_compilation_cache()
-cfg = config.load(sys.argv[1], json.loads(sys.argv[2]))
-with tempfile.TemporaryDirectory() as d:
-    s = simulate.run(cfg, d, progress=False)
-    rows = list(csv.DictReader(open(d + "/series.csv")))
-t = np.array([float(r["time"]) for r in rows])
-half = t >= 0.5 * t[-1]
-probes = {p.name: float(np.mean([float(r[p.name]) for r, h in zip(rows, half) if h])) for p in cfg.probes}
-rebuilt = None
-print(json.dumps({"run_s": s["run_time_s"], "steps": s["steps"], "end_time": cfg.run.end_time,
-                  "cg": s["cg_iterations"]["mean"], "probes": probes, "status": s["status"]}))
-"""
-
-
-def _one(root: str, config: str, overrides: dict) -> dict:
-    env = dict(os.environ, PYTHONPATH=root)
-    p = subprocess.run([sys.executable, "-c", RUN, config, json.dumps(overrides)], capture_output=True, text=True,
-                       cwd=root, env=env)
-    if p.returncode != 0:
-        raise RuntimeError(f"{root} {overrides}: {p.stderr[-3000:]}")
-    return json.loads(p.stdout.strip().splitlines()[-1])
+ROOT = str(_common.ROOT)
 
 
 def _config_in(root: str, config: str) -> str:
@@ -72,43 +44,40 @@ def main(argv=None) -> int:
     ap.add_argument("--variant", action="append", default=[], metavar="LABEL=JSON",
                     help="a setting of this checkout, as config overrides (repeatable); 'defaults={}' is always run")
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--out", default=os.path.join(HERE, "results", "bench_speed.md"))
+    _common.add_common_args(ap, out=_common.RESULTS / "bench_speed.md")
     a = ap.parse_args(argv)
     common = json.loads(a.set)
     ref_root = os.path.abspath(a.ref_checkout)
-    rows = [("today (reference checkout, its defaults)", ref_root, {})]
-    rows.append(("this checkout, defaults", ROOT, {}))
+    settings = [("today (reference checkout, its defaults)", ref_root, {})]
+    settings.append(("this checkout, defaults", ROOT, {}))
     for v in a.variant:
         label, js = v.split("=", 1)
-        rows.append((label, ROOT, json.loads(js)))
-    res = {k: [] for k in range(len(rows))}
+        settings.append((label, ROOT, json.loads(js)))
+    res = {k: [] for k in range(len(settings))}
     for r in range(a.rounds):
-        for k, (label, root, ov) in enumerate(rows):
-            out = _one(root, _config_in(root, a.config), {**common, **ov})
+        for k, (label, root, ov) in enumerate(settings):
+            out = _common.run_in_checkout(root, _config_in(root, a.config), {**common, **ov})
             res[k].append(out)
             print(f"round {r + 1}: {label}: {out['run_s'] / out['steps'] * 1e3:.1f} ms/step", file=sys.stderr, flush=True)
     ref_ms = np.median([o["run_s"] / o["steps"] * 1e3 for o in res[0]])
     ref_probes = res[0][0]["probes"]
     names = list(ref_probes)
-    lines = [f"{os.path.basename(a.config)} {json.dumps(common)}, {a.rounds} interleaved rounds, {os.cpu_count()} CPUs, "
-             "each row a fresh process, nothing else running.", "",
-             "| setting | ms/step (median) | spread | ratio | s per simulated s | CG it/step | "
-             + " | ".join(f"{n} mean, Pa (diff)" for n in names) + " |",
-             "|---|---|---|---|---|---|" + "---|" * len(names)]
-    for k, (label, _, ov) in enumerate(rows):
+    rows = []
+    for k, (label, _, ov) in enumerate(settings):
         ms = [o["run_s"] / o["steps"] * 1e3 for o in res[k]]
         o = res[k][0]
-        sim = np.median([x["run_s"] for x in res[k]]) / o["end_time"]
-        pr = " | ".join(f"{o['probes'][n]:.1f} ({100 * (o['probes'][n] / ref_probes[n] - 1):+.3f} %)" for n in names)
-        lab = label + (f" `{json.dumps(ov)}`" if ov else "")
-        lines.append(f"| {lab} | {np.median(ms):.1f} | {min(ms):.1f}-{max(ms):.1f} | {ref_ms / np.median(ms):.2f} | "
-                     f"{sim:.1f} | {o['cg']:.1f} | {pr} |")
-    text = "\n".join(lines)
-    print(text)
-    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
-    with open(a.out, "w") as fh:
-        fh.write(text + "\n")
-    print(f"written {a.out}", file=sys.stderr)
+        rows.append({"setting": label + (f" `{json.dumps(ov)}`" if ov else ""), "ms_median": float(np.median(ms)),
+                     "ms_min": min(ms), "ms_max": max(ms), "ratio": ref_ms / np.median(ms),
+                     "s_per_sim_s": np.median([x["run_s"] for x in res[k]]) / o["end_time"], "cg": o["cg"],
+                     **{n: o["probes"][n] for n in names},
+                     **{f"{n}_diff_pct": 100 * (o["probes"][n] / ref_probes[n] - 1) for n in names}})
+    columns = {"setting": "setting", "ms/step (median)": ("ms_median", ".1f"),
+               "spread": lambda r: f"{r['ms_min']:.1f}-{r['ms_max']:.1f}", "ratio": ("ratio", ".2f"),
+               "s per simulated s": ("s_per_sim_s", ".1f"), "CG it/step": ("cg", ".1f"),
+               **{f"{n} mean, Pa (diff)": (lambda r, n=n: f"{r[n]:.1f} ({r[n + '_diff_pct']:+.3f} %)") for n in names}}
+    _common.write_table(rows, [a.out], columns,
+                        title=f"{os.path.basename(a.config)} {json.dumps(common)}, {a.rounds} interleaved rounds, "
+                              f"{os.cpu_count()} CPUs, each row a fresh process, nothing else running.")
     return 0
 
 

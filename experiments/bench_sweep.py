@@ -26,9 +26,7 @@ import sys
 import tempfile
 import time
 
-import numpy as np
-
-HERE = os.path.dirname(os.path.abspath(__file__))
+import _common
 
 
 def _cpu_children() -> float:
@@ -95,33 +93,26 @@ def run_modes(config: str, sets: list[str], param: str, values: list[float], dev
 
 
 def _interval(config: str, sets: list[str]) -> float:
-    sys.path.insert(0, os.path.dirname(HERE))
     from mpsjax import config as config_mod
 
     cfg = config_mod.load(config, dict(config_mod.parse_override(s) for s in sets))
     return cfg.run.output_interval
 
 
-def table(rows: list[dict], head: str) -> str:
-    out = [head, "",
-           "| mode | wall s | CPU s | stepping s | member-runs/h | throughput (wall) | throughput (stepping) "
-           "| CPU µs per particle-step | largest peak difference, Pa |",
-           "|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        out.append(f"| {r['mode']} | {r['wall_s']:.1f} | {r['cpu_s']:.1f} | {r['step_s']:.1f} | {r['members_per_h']:.1f} "
-                   f"| {r['throughput']:.2f} | {r['stepping_throughput']:.2f} | {r['cpu_us_per_particle_step']:.2f} "
-                   f"| {r['peak_diff_pa']:.3g} |")
-    return "\n".join(out)
+COLUMNS = {"mode": "mode", "wall s": ("wall_s", ".1f"), "CPU s": ("cpu_s", ".1f"), "stepping s": ("step_s", ".1f"),
+           "member-runs/h": ("members_per_h", ".1f"), "throughput (wall)": ("throughput", ".2f"),
+           "throughput (stepping)": ("stepping_throughput", ".2f"),
+           "CPU µs per particle-step": ("cpu_us_per_particle_step", ".2f"),
+           "largest peak difference, Pa": ("peak_diff_pa", ".3g")}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="study_case2")
-    ap.add_argument("--set", action="append", default=None, metavar="KEY=VALUE")
     ap.add_argument("--param", default="baffles.0.height")
     ap.add_argument("--values", default="0.10,0.15,0.20,0.25")
     ap.add_argument("--devices", default="1,2", help="CPU device counts of the sweep modes")
-    ap.add_argument("--out", default=os.path.join(HERE, "results", "bench_sweep.md"))
+    _common.add_common_args(ap, out=_common.RESULTS / "bench_sweep.md", sets=True)
     a = ap.parse_args(argv)
     sets = a.set if a.set is not None else ["l0=0.01", "run.settle_time=0.1", "run.end_time=0.3"]
     values = [float(v) for v in a.values.split(",")]
@@ -131,12 +122,7 @@ def main(argv=None) -> int:
     head = (f"{a.config} {' '.join(sets)}, {a.param} = {a.values} ({len(values)} members); {os.cpu_count()} CPUs; "
             f"{time.strftime('%Y-%m-%d')}. Serial: one `mpsjax run` per member, one after another; sweep: one "
             "`mpsjax sweep --cpu-devices N`. Warm compilation cache; each mode alone on the machine.")
-    text = table(rows, head)
-    print(text)
-    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
-    with open(a.out, "w") as fh:
-        fh.write(text + "\n")
-    print(f"written {a.out}", file=sys.stderr)
+    _common.write_table(rows, [a.out], COLUMNS, title=head)
     return 0
 
 

@@ -1,6 +1,7 @@
 """Dam-break surge front against Koshizuka & Oka (1996) and Martin & Moyce (1952).
 
-    python experiments/dambreak_front.py [--l0 0.0073 0.00365] [--out experiments/results/dambreak_front.csv]
+    python experiments/dambreak_front.py [--l0 0.0073 0.00365] [--end-time 0.25] [--work /tmp/mpsjax_db]
+                                         [--out experiments/results/dambreak_front.csv]
 
 Runs configs/dambreak.toml at each l0 (dt scaled to keep CFL at the 2.5 m/s front near 0.17),
 and tabulates the front Z = (x_front + l0/2) / L at the measured times T = t sqrt(2 g / L) of both
@@ -16,37 +17,32 @@ import sys
 
 import numpy as np
 
-import jax
-jax.config.update("jax_enable_x64", True)  # float64 configs: a script sets it, the library does not
-from mpsjax import config, simulate
-from mpsjax.io import read_series
+import _common
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-DATA = ROOT / "tests" / "data"  # published reference data, see tests/data/README.md
+_common.setup()
+from mpsjax import config, simulate  # noqa: E402
+from mpsjax.io import read_series  # noqa: E402
 
 
 def load_ref(name):
-    return np.loadtxt(DATA / name, delimiter=",", comments="#", skiprows=3)
+    return np.loadtxt(_common.DATA / name, delimiter=",", comments="#", skiprows=3)
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--l0", type=float, nargs="+", default=[0.0073])
-    ap.add_argument("--end-time", type=float, default=0.25)
-    ap.add_argument("--precision", default="float64")
-    ap.add_argument("--out", default="experiments/results/dambreak_front.csv")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    _common.add_common_args(ap, l0=[0.0073], end_time=0.25, precision="float64", work="/tmp/mpsjax_db",
+                            out=_common.RESULTS / "dambreak_front.csv")
     a = ap.parse_args(argv)
-    simulate.enable_compilation_cache()
     L = 0.146
     refs = {"Koshizuka & Oka 1996": load_ref("koshizuka_oka_1996_front_pysph.csv"),
             "Martin & Moyce 1952": load_ref("martin_moyce_1952_table2_surge_n2_ocellaris.csv")}
     rows, curves = [], {}
     for l0 in a.l0:
         dt = 5e-4 * l0 / 0.0073
-        cfg = config.load(str(ROOT / "configs" / "dambreak.toml"),
+        cfg = config.load(str(_common.CONFIGS / "dambreak.toml"),
                           {"l0": l0, "solver.dt": dt, "run.end_time": a.end_time, "solver.precision": a.precision,
                            "run.output_interval": max(0.0025, dt)})
-        out = f"/tmp/mpsjax_db_{l0}"
+        out = os.path.join(a.work, f"l0_{l0:g}")
         s = simulate.run(cfg, out, progress=False, overwrite=True)
         d = read_series(os.path.join(out, "series.csv"))
         T = np.array(d["time"]) * np.sqrt(2 * 9.81 / L)
@@ -59,19 +55,9 @@ def main(argv=None):
                     rows.append({"l0": l0, "reference": name, "T": t_, "Z_exp": z_, "Z_sim": zs,
                                  "err_pct": 100 * (zs / z_ - 1), "status": s["status"],
                                  "run_s": s["run_time_s"], "cg_mean": s["cg_iterations"]["mean"]})
-    os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
-    import csv
-
-    with open(a.out, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    md = ["| l0 | reference | T | Z exp | Z mpsjax | error |", "|---|---|---|---|---|---|"]
-    md += [f"| {r['l0']:g} | {r['reference']} | {r['T']:.2f} | {r['Z_exp']:.3f} | {r['Z_sim']:.3f} | {r['err_pct']:+.1f} % |"
-           for r in rows]
-    text = "\n".join(md)
-    print(text)
-    pathlib.Path(a.out).with_suffix(".md").write_text(text + "\n")
+    _common.write_table(rows, a.out, {"l0": ("l0", "g"), "reference": "reference", "T": ("T", ".2f"),
+                                      "Z exp": ("Z_exp", ".3f"), "Z mpsjax": ("Z_sim", ".3f"),
+                                      "error": ("err_pct", "{:+.1f} %")})
     import matplotlib
 
     matplotlib.use("Agg")

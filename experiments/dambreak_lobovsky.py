@@ -18,33 +18,31 @@ Writes the CSV, a Markdown table beside it and a PNG of both records.
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import pathlib
 import sys
 
 import numpy as np
 
-import jax
-jax.config.update("jax_enable_x64", True)  # float64 configs: a script sets it, the library does not
-from mpsjax import analysis, config, simulate
-from mpsjax.io import read_series
+import _common
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-DATA = ROOT / "tests" / "data"  # published reference data, see tests/data/README.md
+_common.setup()
+from mpsjax import analysis, config, simulate  # noqa: E402
+from mpsjax.io import read_series  # noqa: E402
+
 H = 0.3
 SENSORS = {"P1": "lobovsky2014_H300_pressure_P1_y3mm.csv", "P3": "lobovsky2014_H300_pressure_P3_y30mm.csv"}
 
 
 def load_ref(name):
     """(t*, p*) of a measured series."""
-    d = np.loadtxt(DATA / name, delimiter=",", comments="#", skiprows=4)
+    d = np.loadtxt(_common.DATA / name, delimiter=",", comments="#", skiprows=4)
     return d[:, 0], d[:, 1]
 
 
 def run(l0: float, out: str, overrides: dict):
     """Run the scene at l0 into out; returns (cfg, summary, {probe: (t*, p*)})."""
-    base = config.load(str(ROOT / "configs" / "dambreak_lobovsky.toml"))
+    base = config.load(str(_common.CONFIGS / "dambreak_lobovsky.toml"))
     ov = {"l0": l0, "solver.dt": 5e-4 * l0 / 0.01, "run.progress": False, **overrides}
     m = max(1, round(0.002 / ov["solver.dt"]))
     ov["run.output_interval"] = m * ov["solver.dt"]
@@ -57,15 +55,12 @@ def run(l0: float, out: str, overrides: dict):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--l0", type=float, nargs="+", default=[0.02, 0.01])
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (as mpsjax run --set)")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    _common.add_common_args(ap, l0=[0.02, 0.01], sets=True, work="/tmp/mpsjax_lobovsky",
+                            out=_common.RESULTS / "dambreak_lobovsky.csv")
     ap.add_argument("--tag", default="", help="a name for the overrides' rows")
-    ap.add_argument("--work", default="/tmp/mpsjax_lobovsky")
-    ap.add_argument("--out", default="experiments/results/dambreak_lobovsky.csv")
     a = ap.parse_args(argv)
-    simulate.enable_compilation_cache()
-    overrides = dict(config.parse_override(s) for s in a.set)
+    overrides = dict(config.parse_override(s) for s in a.set or [])
     refs = {p: load_ref(f) for p, f in SENSORS.items()}
     ref_m = {p: analysis.impact_metrics(*refs[p]) for p in SENSORS}
     rows, records = [], {}
@@ -89,15 +84,7 @@ def main(argv=None):
                          "wall_s": round(s["wall_time_s"], 1)})
             print(rows[-1], flush=True)
     out = pathlib.Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    keys = list(rows[0])
-    md = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-    md += ["| " + " | ".join(str(r[k]) for k in keys) + " |" for r in rows]
-    out.with_suffix(".md").write_text("\n".join(md) + "\n")
+    _common.write_table(rows, out, echo=False)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

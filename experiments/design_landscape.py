@@ -36,8 +36,9 @@ import time
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
+import _common
+
+ROOT = str(_common.ROOT)
 
 KEY = "baffles.0.height"
 OBJECTIVES = ("cyclepeak:P1", "cyclepeak:P2", "combined:P1+P2", "peak:P1")
@@ -68,61 +69,73 @@ def tag(l0: float) -> str:
 
 
 # ----------------------------------------------------------------------------- running
-def cmd_sweep(a) -> None:
+def run_sweep(a, out: str) -> dict:
+    """The sweep of --heights with seeds 1..--seeds into out, resumed where out exists."""
     from mpsjax import sweep
 
+    return sweep.sweep(scene(a.l0), KEY, parse_list(a.heights), out, seeds=list(range(1, a.seeds + 1)),
+                       resume=os.path.isdir(out))
+
+
+def step_inputs(a, name: str):
+    """(cfg, parsed --objective, path) of a step whose result is the JSON file name under --runs,
+    or None when that file exists (a finished step is read back, not rerun)."""
+    from mpsjax import objectives
+
+    path = os.path.join(a.runs, name)
+    if os.path.exists(path):
+        print(f"{path} exists")
+        return None
     cfg = scene(a.l0)
+    return cfg, objectives.parse(cfg, a.objective), path
+
+
+def write_json(path: str, data) -> None:
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "w") as fh:
+        json.dump(data, fh, indent=1)
+
+
+def cmd_sweep(a) -> None:
     out = os.path.join(a.runs, tag(a.l0))
-    resume = os.path.isdir(out)
-    res = sweep.sweep(cfg, KEY, parse_list(a.heights), out, seeds=list(range(1, a.seeds + 1)), resume=resume)
+    res = run_sweep(a, out)
     print(f"sweep {out}: {len(res['members'])} members, {res['failed']} unstable, {res['wall_s']:.0f} s")
 
 
 def cmd_estimate(a) -> None:
-    from mpsjax import estimators
+    from mpsjax import estimators, problem
 
-    cfg = scene(a.l0)
     name = f"est_{a.estimator}" + (f"_W{a.window_s:g}" if a.estimator == "windowed" else "") + f"_{tag(a.l0)}.json"
-    path = os.path.join(a.runs, name)
-    if os.path.exists(path):
-        print(f"{path} exists")
+    if (inputs := step_inputs(a, name)) is None:
         return
+    cfg, obj, path = inputs
     heights = parse_list(a.heights) if a.heights else list(EST_HEIGHTS)
     seeds = list(range(1, a.seeds + 1)) if a.seeds else None
     t0 = time.perf_counter()
-    res = estimators.estimate(cfg, KEY, a.objective, heights, a.estimator, sigma=SIGMA, pairs=a.pairs,
-                              seeds=seeds, window_s=a.window_s, progress=True)
+    res, _ = estimators.estimate(problem.build(cfg), KEY, obj, heights, a.estimator, sigma=SIGMA, pairs=a.pairs,
+                                 seeds=seeds, window_s=a.window_s, progress=True)
     out = {"estimator": a.estimator, "objective": a.objective, "l0": a.l0, "window_s": a.window_s,
-           "sigma": SIGMA, "wall_s": time.perf_counter() - t0, "points": res}
-    os.makedirs(a.runs, exist_ok=True)
-    with open(path, "w") as fh:
-        json.dump(out, fh, indent=1)
+           "sigma": SIGMA, "wall_s": time.perf_counter() - t0, "points": [r.as_dict() for r in res]}
+    write_json(path, out)
     print(f"{path}: {out['wall_s']:.0f} s")
 
 
 def cmd_optimize(a) -> None:
     from mpsjax import optimize
 
-    cfg = scene(a.l0)
-    path = os.path.join(a.runs, f"opt_{tag(a.l0)}.json")
-    if os.path.exists(path):
-        print(f"{path} exists")
+    if (inputs := step_inputs(a, f"opt_{tag(a.l0)}.json")) is None:
         return
-    res = optimize.optimize(cfg, KEY, a.objective, (0.05, 0.30), starts=a.starts, iters=a.iters, estimator="smoothed",
+    cfg, obj, path = inputs
+    res = optimize.optimize(cfg, KEY, obj, (0.05, 0.30), starts=a.starts, iters=a.iters, estimator="smoothed",
                             sigma=SIGMA, pairs=a.pairs, lr=a.lr, progress=True,
                             out_dir=os.path.join(a.runs, f"opt_{tag(a.l0)}"))
-    with open(path, "w") as fh:
-        json.dump({k: v for k, v in res.items()}, fh, indent=1)
+    write_json(path, res)
     print(f"{path}: best {res['best']}, {res['cost_forward_runs']} forward-run equivalents")
 
 
 def cmd_confirm(a) -> None:
-    from mpsjax import sweep
-
-    cfg = scene(a.l0)
     out = os.path.join(a.runs, f"confirm_{tag(a.l0)}")
-    res = sweep.sweep(cfg, KEY, parse_list(a.heights), out, seeds=list(range(1, a.seeds + 1)),
-                      resume=os.path.isdir(out))
+    res = run_sweep(a, out)
     print(f"confirm {out}: {len(res['members'])} members, {res['wall_s']:.0f} s")
 
 
@@ -219,40 +232,43 @@ def cmd_analyse(a) -> None:
     main_dir = os.path.join(a.runs, tag(a.l0))
     mem = member_objectives(main_dir)
     lines = []
+    md = lambda rows, columns: lines.append(_common.markdown_table(rows, columns))  # noqa: E731
     # the landscape table, and the finer resolution's members where that sweep has finished
     conv_dir = os.path.join(a.runs, tag(0.02))
     conv = member_objectives(conv_dir) if a.l0 != 0.02 and os.path.isfile(os.path.join(conv_dir, "sweep.csv")) else []
-    with open(os.path.join(a.out, "landscape.csv"), "w") as fh:
-        fh.write("l0,height,seed,status," + ",".join(OBJECTIVES) + "\n")
-        for l0, mm in ((a.l0, mem), (0.02, conv)):
-            for m in mm:
-                fh.write(f"{l0:g},{m['height']:g},{m['seed']},{m['status']}," +
-                         ",".join(f"{m.get(s, float('nan')):.2f}" for s in OBJECTIVES) + "\n")
+    _common.write_csv([{"l0": f"{l0:g}", "height": f"{m['height']:g}", "seed": m["seed"], "status": m["status"],
+                        **{s: f"{m.get(s, float('nan')):.2f}" for s in OBJECTIVES}}
+                       for l0, mm in ((a.l0, mem), (0.02, conv)) for m in mm],
+                      os.path.join(a.out, "landscape.csv"), ["l0", "height", "seed", "status", *OBJECTIVES])
     lines.append(f"## Landscape: Case 2, l0 = {a.l0:g}, {len(mem)} member-runs of 10 s\n")
-    lines.append("| objective | best height (mean curve), m | its mean, Pa | worst height, m | its mean, Pa | "
-                 "noise floor (pooled std over seeds), Pa | noise / (max - min of the mean curve) |")
-    lines.append("|---|---|---|---|---|---|---|")
-    summary = {}
+    summary, land = {}, []
     for spec in OBJECTIVES:
         h, J, u, means, counts, pooled = landscape_stats(mem, spec)
         ib, iw = int(np.argmin(means)), int(np.argmax(means))
         summary[spec] = {"best": float(u[ib]), "best_mean": float(means[ib]), "pooled_std": pooled,
                          "se_mean": pooled / math.sqrt(counts.mean()), "heights": u.tolist(), "means": means.tolist()}
-        lines.append(f"| {spec} | {u[ib]:.3f} | {means[ib]:.0f} | {u[iw]:.3f} | {means[iw]:.0f} | {pooled:.0f} | "
-                     f"{pooled / (means.max() - means.min()):.2f} |")
+        land.append({"objective": spec, "best": u[ib], "best_mean": means[ib], "worst": u[iw], "worst_mean": means[iw],
+                     "pooled": pooled, "noise_ratio": pooled / (means.max() - means.min())})
+    md(land, [("objective", "objective"), ("best height (mean curve), m", ("best", ".3f")), ("its mean, Pa", ("best_mean", ".0f")),
+              ("worst height, m", ("worst", ".3f")), ("its mean, Pa", ("worst_mean", ".0f")),
+              ("noise floor (pooled std over seeds), Pa", ("pooled", ".0f")),
+              ("noise / (max - min of the mean curve)", ("noise_ratio", ".2f"))])
     if conv:
         lines.append(f"\nConvergence: the same objectives at l0 = 0.02 ({len(conv)} member-runs), means over seeds:\n")
-        lines.append("| objective | height, m | l0 = " + f"{a.l0:g} mean | l0 = 0.02 mean | difference, % |")
-        lines.append("|---|---|---|---|---|")
+        rows = []
         for spec in OBJECTIVES[:3]:
             h2, J2, u2, m2, _, _ = landscape_stats(conv, spec)
             for x, v in zip(u2, m2):
                 ref = np.array(summary[spec]["means"])[np.isclose(summary[spec]["heights"], x)]
                 main = ref[0] if len(ref) else float(kernel_mean(*landscape_stats(mem, spec)[:2], [x], SIGMA)[0])
-                lines.append(f"| {spec} | {x:.3f} | {main:.0f} | {v:.0f} | {100 * (v - main) / main:+.1f} |")
+                rows.append({"objective": spec, "height": f"{x:.3f}", "main": f"{main:.0f}", "fine": f"{v:.0f}",
+                             "diff": f"{100 * (v - main) / main:+.1f}"})
             rank_main = np.argsort([kernel_mean(*landscape_stats(mem, spec)[:2], [x], SIGMA)[0] for x in u2])
-            lines.append(f"| {spec} | ranking of these heights (lowest first) | {', '.join(f'{u2[i]:.3f}' for i in rank_main)} | "
-                         f"{', '.join(f'{u2[i]:.3f}' for i in np.argsort(m2))} | |")
+            rows.append({"objective": spec, "height": "ranking of these heights (lowest first)",
+                         "main": ", ".join(f"{u2[i]:.3f}" for i in rank_main),
+                         "fine": ", ".join(f"{u2[i]:.3f}" for i in np.argsort(m2)), "diff": ""})
+        md(rows, {"objective": "objective", "height, m": "height", f"l0 = {a.l0:g} mean": "main", "l0 = 0.02 mean": "fine",
+                  "difference, %": "diff"})
 
     # the estimators against the reference slope
     spec = a.objective
@@ -276,45 +292,44 @@ def cmd_analyse(a) -> None:
     lines.append("Reference: slope of the Gaussian-weighted local linear fit of all members (width sigma), "
                  "95 % bootstrap band. An estimator's interval is grad +- t(0.975, dof) standard errors, Student's t over its "
                  "pairs or seeds (none: a point).\n")
-    lines.append("| estimator | height, m | reference slope, Pa/m [95 %] | estimate, Pa/m | stderr | sign ok (where reference "
-                 "beyond 2 se) | intervals overlap | cost, forward-run equivalents |")
-    lines.append("|---|---|---|---|---|---|---|---|")
-    verdict = {}
-    with open(os.path.join(a.out, "estimators.csv"), "w") as fh:
-        fh.write("estimator,height,ref_slope,ref_lo,ref_hi,grad,stderr,sign_checked,sign_ok,overlap,cost\n")
-        for label, p in est_rows:
-            k = int(np.argmin(np.abs(at - p["at"])))
-            g, se = p["grad"], p["stderr"]
-            checked = abs(ref[k]) > 2 * ref_se[k]
-            if g is None:  # no gradient (the tangent overflowed, or the runs failed): fails both checks
-                v = verdict.setdefault(label, {"checked": 0, "sign_ok": 0, "overlap": 0, "n": 0, "cost": 0.0})
-                v["n"] += 1
-                v["checked"] += int(checked)
-                v["cost"] += p["cost_forward_runs"]
-                fh.write(f"{label},{p['at']:g},{ref[k]:.1f},{lo[k]:.1f},{hi[k]:.1f},,,{int(checked)},0,0,{p['cost_forward_runs']:g}\n")
-                lines.append(f"| {label} | {p['at']:.3f} | {ref[k]:.0f} [{lo[k]:.0f}, {hi[k]:.0f}] | none ({p['status']}) | - | "
-                             f"{'NO' if checked else '-'} | NO | {p['cost_forward_runs']:g} |")
-                continue
+    verdict, csv_rows, md_rows = {}, [], []
+    for label, p in est_rows:
+        k = int(np.argmin(np.abs(at - p["at"])))
+        g, se = p["grad"], p["stderr"]
+        checked = abs(ref[k]) > 2 * ref_se[k]
+        v = verdict.setdefault(label, {"checked": 0, "sign_ok": 0, "overlap": 0, "n": 0, "cost": 0.0})
+        v["n"] += 1
+        v["checked"] += int(checked)
+        v["cost"] += p["cost_forward_runs"]
+        if g is None:  # no gradient (the tangent overflowed, or the runs failed): fails both checks
+            sign_ok, overlap = False, False
+        else:
             sign_ok = (np.sign(g) == np.sign(ref[k])) if checked else None
             half = t975(p.get("dof", 0)) * se if se is not None else 0.0
-            e_lo, e_hi = g - half, g + half
-            overlap = bool(e_hi >= lo[k] and e_lo <= hi[k])
-            v = verdict.setdefault(label, {"checked": 0, "sign_ok": 0, "overlap": 0, "n": 0, "cost": 0.0})
-            v["n"] += 1
-            v["checked"] += int(checked)
+            overlap = bool(g + half >= lo[k] and g - half <= hi[k])
             v["sign_ok"] += int(bool(sign_ok))
             v["overlap"] += int(overlap)
-            v["cost"] += p["cost_forward_runs"]
-            fh.write(f"{label},{p['at']:g},{ref[k]:.1f},{lo[k]:.1f},{hi[k]:.1f},{g:.1f},{'' if se is None else f'{se:.1f}'},"
-                     f"{int(checked)},{'' if sign_ok is None else int(sign_ok)},{int(overlap)},{p['cost_forward_runs']:g}\n")
-            lines.append(f"| {label} | {p['at']:.3f} | {ref[k]:.0f} [{lo[k]:.0f}, {hi[k]:.0f}] | {g:.0f} | "
-                         f"{'-' if se is None else f'{se:.0f}'} | {'-' if sign_ok is None else ('yes' if sign_ok else 'NO')} | "
-                         f"{'yes' if overlap else 'NO'} | {p['cost_forward_runs']:g} |")
-    lines.append("\n| estimator | points | sign agreement where checked | interval overlap | cost per point, forward-run equivalents |")
-    lines.append("|---|---|---|---|---|")
-    for label, v in verdict.items():
-        lines.append(f"| {label} | {v['n']} | {v['sign_ok']}/{v['checked']} | {v['overlap']}/{v['n']} "
-                     f"({100 * v['overlap'] / v['n']:.0f} %) | {v['cost'] / v['n']:g} |")
+        csv_rows.append({"estimator": label, "height": f"{p['at']:g}", "ref_slope": f"{ref[k]:.1f}", "ref_lo": f"{lo[k]:.1f}",
+                         "ref_hi": f"{hi[k]:.1f}", "grad": "" if g is None else f"{g:.1f}",
+                         "stderr": "" if g is None or se is None else f"{se:.1f}", "sign_checked": int(checked),
+                         "sign_ok": "" if sign_ok is None else int(sign_ok), "overlap": int(overlap),
+                         "cost": f"{p['cost_forward_runs']:g}"})
+        md_rows.append({"estimator": label, "height": f"{p['at']:.3f}", "ref": f"{ref[k]:.0f} [{lo[k]:.0f}, {hi[k]:.0f}]",
+                        "grad": f"none ({p['status']})" if g is None else f"{g:.0f}",
+                        "stderr": "-" if g is None or se is None else f"{se:.0f}",
+                        "sign": ("NO" if checked else "-") if g is None else ("-" if sign_ok is None else ("yes" if sign_ok else "NO")),
+                        "overlap": "yes" if overlap else "NO", "cost": f"{p['cost_forward_runs']:g}"})
+    _common.write_csv(csv_rows, os.path.join(a.out, "estimators.csv"),
+                      ["estimator", "height", "ref_slope", "ref_lo", "ref_hi", "grad", "stderr", "sign_checked", "sign_ok",
+                       "overlap", "cost"])
+    md(md_rows, {"estimator": "estimator", "height, m": "height", "reference slope, Pa/m [95 %]": "ref",
+                 "estimate, Pa/m": "grad", "stderr": "stderr", "sign ok (where reference beyond 2 se)": "sign",
+                 "intervals overlap": "overlap", "cost, forward-run equivalents": "cost"})
+    lines.append("")
+    md([{"estimator": label, **v} for label, v in verdict.items()], {
+        "estimator": "estimator", "points": "n", "sign agreement where checked": lambda v: f"{v['sign_ok']}/{v['checked']}",
+        "interval overlap": lambda v: f"{v['overlap']}/{v['n']} ({100 * v['overlap'] / v['n']:.0f} %)",
+        "cost per point, forward-run equivalents": lambda v: f"{v['cost'] / v['n']:g}"})
 
     # the optimiser
     opt_path = os.path.join(a.runs, f"opt_{tag(a.l0)}.json")
@@ -340,10 +355,7 @@ def cmd_analyse(a) -> None:
         lines.append(f"\n## Confirmation at l0 = {l0c:g}: the chosen height and its two neighbours\n")
         lines.append(f"{len(cm)} member-runs of 10 s (seed {', '.join(str(m['seed']) for m in cm)}), {wall / 60:.1f} min "
                      f"on 2 cores. One realisation each: its noise is about the landscape's noise floor.\n")
-        lines.append(f"| objective | height, m | l0 = {l0c:g} | l0 = {a.l0:g}, mean over seeds | ranking at l0 = {l0c:g} "
-                     f"(lowest first) | ranking at l0 = {a.l0:g} |")
-        lines.append("|---|---|---|---|---|---|")
-        conf = {}
+        conf, rows = {}, []
         for cspec in OBJECTIVES[:3]:
             hh = np.array([m["height"] for m in cm if m["status"] == "ok"])
             jj = np.array([m[cspec] for m in cm if m["status"] == "ok"])
@@ -351,10 +363,13 @@ def cmd_analyse(a) -> None:
             coarse = [float(ms[np.argmin(np.abs(us - x))]) for x in hh]
             r_f = ", ".join(f"{hh[i]:.3f}" for i in np.argsort(jj))
             r_c = ", ".join(f"{hh[i]:.3f}" for i in np.argsort(coarse))
-            for x, v, c in zip(hh, jj, coarse):
-                lines.append(f"| {cspec} | {x:.3f} | {v:.0f} | {c:.0f} | {r_f} | {r_c} |")
+            rows += [{"objective": cspec, "height": x, "fine": v, "coarse": c, "rank_fine": r_f, "rank_coarse": r_c}
+                     for x, v, c in zip(hh, jj, coarse)]
             conf[cspec] = {"heights": hh.tolist(), "fine": jj.tolist(), "coarse": coarse, "same_ranking": r_f == r_c,
                           "best_fine": float(hh[np.argmin(jj)])}
+        md(rows, {"objective": "objective", "height, m": ("height", ".3f"), f"l0 = {l0c:g}": ("fine", ".0f"),
+                  f"l0 = {a.l0:g}, mean over seeds": ("coarse", ".0f"), f"ranking at l0 = {l0c:g} (lowest first)": "rank_fine",
+                  f"ranking at l0 = {a.l0:g}": "rank_coarse"})
         summary["confirm"] = {"l0": l0c, "wall_s": wall, "objectives": conf}
     with open(os.path.join(a.out, "summary.json"), "w") as fh:
         json.dump({"objectives": summary, "estimators": verdict}, fh, indent=1)
@@ -417,7 +432,7 @@ def main(argv=None) -> int:
     ap.add_argument("--iters", type=int, default=4)
     ap.add_argument("--lr", type=float, default=None)
     ap.add_argument("--runs", default=os.environ.get("MPSJAX_DESIGN_RUNS", os.path.join(ROOT, "runs", "design")))
-    ap.add_argument("--out", default=os.path.join(ROOT, "experiments", "results", "design"))
+    _common.add_common_args(ap, out=_common.RESULTS / "design")
     ap.add_argument("--cpu-devices", type=int, default=0, help="host CPU devices (0: one per core)")
     a = ap.parse_args(argv)
     import jax
@@ -428,9 +443,7 @@ def main(argv=None) -> int:
         jax.config.update("jax_num_cpu_devices", cpu_device_count(a.cpu_devices, 64))
     except RuntimeError:
         pass
-    from mpsjax import simulate
-
-    simulate.enable_compilation_cache()
+    _common.setup(x64=False)  # the scene is float32
     if a.step == "sweep":
         a.heights = a.heights or "0.05:0.30:16"
         a.seeds = a.seeds or 3

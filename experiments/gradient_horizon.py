@@ -13,34 +13,34 @@ the smooth peak over [run.peak_after, T] of the same trajectory.  Writes
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import sys
 import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import jax
-jax.config.update("jax_enable_x64", True)  # float64 configs: a script sets it, the library does not
-from mpsjax import config, gradients, objectives, simulate  # noqa: E402
+import _common
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+_common.setup()
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from mpsjax import config, gradients, objectives, problem  # noqa: E402
+from mpsjax.design import Design  # noqa: E402
+
 KEY = "baffles.0.height"
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--config", default=os.path.join(ROOT, "configs", "study_case2.toml"))
-    ap.add_argument("--l0", type=float, default=0.02)
+    ap.add_argument("--config", default=str(_common.CONFIGS / "study_case2.toml"))
+    _common.add_common_args(ap, l0=0.02, out=_common.RESULTS / "gradient_horizon")
     ap.add_argument("--max-horizon", type=float, default=10.0)
     ap.add_argument("--horizons", default="0.15,0.25,0.5,1,2,5,10")
     ap.add_argument("--temperatures", default="10,50,250")
     ap.add_argument("--dh", default="1e-7,1e-5,1e-3")
     ap.add_argument("--roll", type=float, default=2.0, help="roll amplitude, degrees")
-    ap.add_argument("--out", default=os.path.join(ROOT, "experiments", "results", "gradient_horizon"))
     a = ap.parse_args(argv)
-    simulate.enable_compilation_cache()
     T = a.max_horizon
     cfg = config.load(a.config, {"l0": a.l0, "baffles.0.thickness": max(0.014, a.l0), "baffles.0.height": 0.15,
                                  "solver.dt": 1e-3 if a.l0 >= 0.015 else 5e-4, "run.end_time": T, "run.settle_time": 0.05,
@@ -50,21 +50,20 @@ def main(argv=None):
     temps = [float(v) for v in a.temperatures.split(",")]
     dhs = [float(v) for v in a.dh.split(",")]
     t0 = time.perf_counter()
-    base, _ = gradients.member_params(cfg, [KEY])
-    ad = simulate.run_batch(cfg, base, saveat=gradients.OBJECTIVE_SAVE, tangents=gradients.directions(cfg, [KEY], 1))
+    prob, design = problem.build(cfg), Design.of(cfg, [KEY])
+    base, _ = design.params(prob.params)
+    ad = gradients.design_run(prob, base, tangents=design.directions(prob.params, 1), progress=False)
     h0 = 0.15
     vals = [v for dh in dhs for v in (h0 - dh, h0 + dh)]
-    fd = simulate.run_batch(cfg, gradients.member_params(cfg, [KEY], np.array(vals)[:, None])[0], saveat=gradients.OBJECTIVE_SAVE)
+    fd = gradients.design_run(prob, design.params(prob.params, np.array(vals)[:, None])[0], progress=False)
     wall = time.perf_counter() - t0
-    obj = objectives.parse(cfg, "peak:P1")
     dt = cfg.solver.dt
     rows = []
-    import jax
-    import jax.numpy as jnp
     for H in horizons:
         n = int(round(H / dt))
         for tau in temps:
-            f = lambda p, w: objectives.evaluate(obj, cfg, p[:n], w[:n], (cfg.run.peak_after, H), tau)
+            obj = objectives.parse(cfg, "peak:P1", window=(cfg.run.peak_after, H), temperature=tau)
+            f = lambda p, w: objectives.evaluate(obj, cfg, p[:n], w[:n])  # noqa: E731
             pr, wf = ad.steps["probes"][0], ad.steps["wall_force"][0]
             val, g = jax.jvp(f, (jnp.asarray(pr), jnp.asarray(wf)),
                              (jnp.asarray(ad.tangents["probes"][0, 0]), jnp.asarray(ad.tangents["wall_force"][0, 0])))
@@ -77,18 +76,11 @@ def main(argv=None):
                 row[f"fd_{dh:g}"] = d
                 row[f"gap_{dh:g}"] = abs(float(g) - d) / max(abs(d), 1e-30)
             rows.append(row)
-    os.makedirs(a.out, exist_ok=True)
-    with open(os.path.join(a.out, "gradient_horizon.csv"), "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    print(f"l0 = {a.l0}, roll {a.roll} deg, horizons to {T} s; runs took {wall:.0f} s")
-    print("| horizon (s) | tau (Pa) | J (Pa) | AD (Pa/m) | " + " | ".join(f"FD dh={dh:g}" for dh in dhs) + " | " +
-          " | ".join(f"gap dh={dh:g}" for dh in dhs) + " |")
-    print("|" + "---|" * (4 + 2 * len(dhs)))
-    for r in rows:
-        print(f"| {r['horizon_s']:g} | {r['temperature_Pa']:g} | {r['value_Pa']:.1f} | {r['ad_Pa_per_m']:.4g} | " +
-              " | ".join(f"{r[f'fd_{dh:g}']:.4g}" for dh in dhs) + " | " + " | ".join(f"{r[f'gap_{dh:g}']:.2g}" for dh in dhs) + " |")
+    _common.write_table(rows, [os.path.join(a.out, "gradient_horizon.csv")], {
+        "horizon (s)": ("horizon_s", "g"), "tau (Pa)": ("temperature_Pa", "g"), "J (Pa)": ("value_Pa", ".1f"),
+        "AD (Pa/m)": ("ad_Pa_per_m", ".4g"), **{f"FD dh={dh:g}": (f"fd_{dh:g}", ".4g") for dh in dhs},
+        **{f"gap dh={dh:g}": (f"gap_{dh:g}", ".2g") for dh in dhs}},
+        title=f"l0 = {a.l0}, roll {a.roll} deg, horizons to {T} s; runs took {wall:.0f} s")
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -21,17 +21,15 @@ import pathlib
 import sys
 import tempfile
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import numpy as np
 
-import numpy as np  # noqa: E402
+import _common
 
-import jax
-jax.config.update("jax_enable_x64", True)  # float64 configs: a script sets it, the library does not
+_common.setup()
 from mpsjax import analysis, config, io, scene, simulate, theory  # noqa: E402
 
 # the bundled still-water scene: reference tank, P1 and P2, 0.2 s relaxed start, 5 ms rows
-BASE = str(ROOT / "configs" / "hydrostatic.toml")
+BASE = str(_common.CONFIGS / "hydrostatic.toml")
 F64 = {"solver.precision": "float64", "solver.cg_tol": 1e-8}  # measured in float64 (the bundled scene is float32)
 
 
@@ -78,13 +76,11 @@ def forced_roll(l0: float, dt: float, omega: float, omega1_sim: float, out: str,
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--l0", type=float, nargs="+", default=[0.02, 0.01])
+    _common.add_common_args(ap, l0=[0.02, 0.01], out=_common.RESULTS)
     ap.add_argument("--dt", type=float, default=None, help="time step, s (default: 1e-3 for l0 >= 0.015, else 5e-4)")
-    ap.add_argument("--out", default=str(ROOT / "experiments" / "results"))
     ap.add_argument("--free-only", action="store_true",
                     help="only the natural frequency (writes natural_frequency.{md,csv} instead)")
     args = ap.parse_args(argv)
-    simulate.enable_compilation_cache()
     rows_f, rows_r = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for l0 in args.l0:
@@ -99,29 +95,24 @@ def main(argv=None) -> int:
                 print(r, flush=True)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    md = ["Natural frequency (free oscillation after a short sway at omega_1):", "",
-          "| l0 (m) | dt (s) | depth (m) | ω1 theory | ω1 from P1 | ω1 from P2 | error vs theory at that depth | error vs 5.128 | wall (s) |",
-          "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for f in rows_f:
-        w = 0.5 * (f["omega1_P1"] + f["omega1_P2"])
-        md.append(f"| {f['l0']} | {f['dt']} | {f['depth']:.3f} | {f['omega1_theory']:.3f} | {f['omega1_P1']:.3f} | {f['omega1_P2']:.3f} | "
-                  f"{100 * (w / f['omega1_theory'] - 1):+.2f} % | {100 * (w / 5.128 - 1):+.2f} % | {f['wall_s']:.0f} |")
-    md += [] if args.free_only else [
-        "", "Forced roll, 1 degree about the tank centre, amplitude at the forcing frequency:", "",
-        "| l0 (m) | ω (rad/s) | P1 sim / theory (Pa) | error | P2 sim / theory (Pa) | error | wall (s) |",
-        "| --- | --- | --- | --- | --- | --- | --- |"]
-    for r in rows_r:
-        md.append(f"| {r['l0']} | {r['omega']} | {r['amp_P1']:.1f} / {r['amp_P1_theory']:.1f} | {r['err_P1_pct']:+.1f} % | "
-                  f"{r['amp_P2']:.1f} / {r['amp_P2_theory']:.1f} | {r['err_P2_pct']:+.1f} % | {r['wall_s']:.0f} |")
+    md = ["Natural frequency (free oscillation after a short sway at omega_1):", _common.markdown_table(rows_f, {
+        "l0 (m)": "l0", "dt (s)": "dt", "depth (m)": ("depth", ".3f"), "ω1 theory": ("omega1_theory", ".3f"),
+        "ω1 from P1": ("omega1_P1", ".3f"), "ω1 from P2": ("omega1_P2", ".3f"),
+        "error vs theory at that depth": lambda f: f"{100 * (0.5 * (f['omega1_P1'] + f['omega1_P2']) / f['omega1_theory'] - 1):+.2f} %",
+        "error vs 5.128": lambda f: f"{100 * (0.5 * (f['omega1_P1'] + f['omega1_P2']) / 5.128 - 1):+.2f} %",
+        "wall (s)": ("wall_s", ".0f")})]
+    if not args.free_only:
+        md += ["Forced roll, 1 degree about the tank centre, amplitude at the forcing frequency:", _common.markdown_table(rows_r, [
+            ("l0 (m)", "l0"), ("ω (rad/s)", "omega"),
+            ("P1 sim / theory (Pa)", lambda r: f"{r['amp_P1']:.1f} / {r['amp_P1_theory']:.1f}"), ("error", ("err_P1_pct", "{:+.1f} %")),
+            ("P2 sim / theory (Pa)", lambda r: f"{r['amp_P2']:.1f} / {r['amp_P2_theory']:.1f}"), ("error", ("err_P2_pct", "{:+.1f} %")),
+            ("wall (s)", ("wall_s", ".0f"))])]
     stem = "natural_frequency" if args.free_only else "linear_sloshing"
-    (out / f"{stem}.md").write_text("\n".join(md) + "\n")
-    with open(out / f"{stem}.csv", "w") as fh:
-        keys = sorted({k for r in rows_f + rows_r for k in r})
-        fh.write("kind," + ",".join(keys) + "\n")
-        for kind, rows in (("free", rows_f), ("roll", rows_r)):
-            for r in rows:
-                fh.write(kind + "," + ",".join(str(r.get(k, "")) for k in keys) + "\n")
-    print("\n".join(md))
+    text = "\n\n".join(md)
+    (out / f"{stem}.md").write_text(text + "\n")
+    rows = [{"kind": kind, **r} for kind, rs in (("free", rows_f), ("roll", rows_r)) for r in rs]
+    _common.write_csv(rows, out / f"{stem}.csv", ["kind"] + sorted({k for r in rows_f + rows_r for k in r}))
+    print(text)
     return 0
 
 

@@ -22,18 +22,19 @@ the step).  Every number comes from the same process, so the ratios hold even on
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import sys
 import time
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-import jax
-jax.config.update("jax_enable_x64", True)  # float64 configs: a script sets it, the library does not
-from mpsjax import bench, config, neighbors, operators as ops, scene, simulate
+import _common
+
+_common.setup()
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from mpsjax import bench, config, neighbors, operators as ops, problem, scene  # noqa: E402
 
 
 def _times(fn, repeats: int, per: int = 1):
@@ -79,16 +80,17 @@ def profile(cfg: config.Config, steps: int, repeats: int, warm: float) -> tuple[
 
     # the step variants, compiled first and then timed in interleaved rounds (one chunk of each per
     # round), so that a machine whose load changes during the profile slows them all alike
+    with_cg = lambda **kw: st._replace(pressure=st.pressure._replace(**kw))  # noqa: E731 (the step with these CG options)
     variants = [("step (warm-started Jacobi CG, the default)", st),
                 ("step without the short section", st._replace(spec=st.spec._replace(short_capacity=0, short_cutoff=0.0))),
                 ("step rebuilding the neighbour list every step", st._replace(spec=st.spec._replace(skin=0.0))),
-                ("step with CG capped at 1 iteration", st._replace(cg_max_iter=1)),
-                ("step, CG from zero, Jacobi", st._replace(cg_warm_start=False)),
-                ("step, CG warm-started, no preconditioner", st._replace(cg_preconditioner="none")),
-                ("step, CG from zero, no preconditioner", st._replace(cg_warm_start=False, cg_preconditioner="none"))]
+                ("step with CG capped at 1 iteration", with_cg(cg_max_iter=1)),
+                ("step, CG from zero, Jacobi", with_cg(cg_warm_start=False)),
+                ("step, CG warm-started, no preconditioner", with_cg(cg_preconditioner="none")),
+                ("step, CG from zero, no preconditioner", with_cg(cg_warm_start=False, cg_preconditioner="none"))]
     fns, iters = [], []
     for _, stv in variants:
-        fnv, _ = simulate.compiled_chunk(stv, steps, state, params, consts)
+        fnv, _ = problem.compiled_chunk(stv, steps, state, params, consts)
         iters.append(float(np.mean(np.asarray(jax.block_until_ready(fnv(state, params, consts, big))[1].cg_iters))))
         fns.append(fnv)
     ts = [[] for _ in variants]
@@ -137,42 +139,33 @@ def profile(cfg: config.Config, steps: int, repeats: int, warm: float) -> tuple[
     return rows, facts
 
 
-def table(rows, facts) -> str:
-    head = (f"{facts['particles']} particles, K = {facts['K']}, Ks = {facts['Ks']}, {facts['cg_iters']:.1f} CG "
+def title(facts) -> str:
+    """The line above the table: the scene and its solver's counts."""
+    return (f"{facts['particles']} particles, K = {facts['K']}, Ks = {facts['Ks']}, {facts['cg_iters']:.1f} CG "
             f"iterations/step, neighbour rebuilds in {100 * facts['rebuilds']:.0f} % of the steps, "
-            f"{facts['device']} ({facts['cpus']} CPUs)\n\n"
-            "| item | ms (median) | q25-q75 | share of the step |\n|---|---|---|---|")
-    lines = [head]
-    for r in rows:
-        q = "" if np.isnan(r["q25"]) else f"{r['q25']:.3g}-{r['q75']:.3g}"
-        lines.append(f"| {r['item']} | {r['ms']:.3g} | {q} | {100 * r['share']:.0f} % |")
-    return "\n".join(lines)
+            f"{facts['device']} ({facts['cpus']} CPUs)")
+
+
+COLUMNS = {"item": "item", "ms (median)": ("ms", ".3g"),
+           "q25-q75": lambda r: "" if np.isnan(r["q25"]) else f"{r['q25']:.3g}-{r['q75']:.3g}",
+           "share of the step": lambda r: f"{100 * r['share']:.0f} %"}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--config", default="configs/study_case1.toml")
-    ap.add_argument("--l0", type=float, default=0.007)
-    ap.add_argument("--precision", default="float32", choices=["float32", "float64"])
+    ap.add_argument("--config", default=str(_common.CONFIGS / "study_case1.toml"))
+    _common.add_common_args(ap, l0=0.007, precision="float32", out=_common.RESULTS / "profile_step.csv")
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--warm", type=float, default=0.1, help="simulated seconds before profiling")
-    ap.add_argument("--out", default="experiments/results/profile_step.csv")
     a = ap.parse_args(argv)
-    simulate.enable_compilation_cache()
     cfg = config.load(a.config).with_overrides({
         "l0": a.l0, "solver.precision": a.precision,
         "solver.cg_tol": 1e-5 if a.precision == "float32" else 1e-8,
         # the package's default numerics (the study configs carry the (P_j + P_i) gradient form)
         **config.DEFAULT_GRADIENT_FORM})
     rows, facts = profile(cfg, a.steps, a.repeats, a.warm)
-    print(table(rows, facts))
-    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
-    with open(a.out, "w", newline="") as fh:
-        wr = csv.DictWriter(fh, fieldnames=["item", "ms", "q25", "q75", "share"])
-        wr.writeheader()
-        wr.writerows(rows)
-    print(f"written {a.out}", file=sys.stderr)
+    _common.write_table(rows, [a.out], COLUMNS, title=title(facts), csv_columns=["item", "ms", "q25", "q75", "share"])
     return 0
 
 

@@ -1,13 +1,14 @@
 """The README's figure: the study's Case 3 (8-degree roll, baffle at 0.20 m, l0 = 0.007, 2-D) as
 particles at four phases of a forcing cycle beside its probe pressure history.
 
-    python experiments/readme_figure.py      # -> docs/figures/overview.png
+    python experiments/readme_figure.py [--out docs/figures/overview.png]
 
 Reads the committed study results (experiments/results/study/snapshots.png, made by
 reproduce_study.py from its snapshots, and experiments/results/study/case3/series.csv).
 """
 from __future__ import annotations
 
+import argparse
 import os
 
 import matplotlib
@@ -15,14 +16,17 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+import _common  # noqa: E402
 from mpsjax import io  # noqa: E402
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-STUDY = os.path.join(HERE, "results", "study")
-OUT = os.path.join(HERE, "..", "docs", "figures", "overview.png")
+STUDY = str(_common.RESULTS / "study")
+OUT = str(_common.ROOT / "docs" / "figures" / "overview.png")
 
 
-def main() -> str:
+def main(argv=None) -> str:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    _common.add_common_args(ap, out=OUT)
+    out = ap.parse_args(argv).out
     img = plt.imread(os.path.join(STUDY, "snapshots.png"))
     h, w = img.shape[:2]
     row = img[int(0.605 * h): int(0.79 * h), : int(0.9 * w)]  # the Case 3 row of the 5 x 4 panel
@@ -41,9 +45,9 @@ def main() -> str:
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right", fontsize=8, ncol=2)
     ax.set_title("wall pressure, 5 ms box-filter means (l0 = 0.007 m, Δt = 5e-4 s)", fontsize=10)
-    os.makedirs(os.path.dirname(OUT), exist_ok=True)
-    fig.savefig(OUT, dpi=110)
-    return OUT
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    fig.savefig(out, dpi=110)
+    return out
 
 
 if __name__ == "__main__":

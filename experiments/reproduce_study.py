@@ -22,19 +22,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import pathlib
 import sys
 import time
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import numpy as np
 
-import numpy as np  # noqa: E402
+import _common
 
-import jax
-jax.config.update("jax_enable_x64", True)  # float64 configs: a script sets it, the library does not
-from mpsjax import checkpoint, config, io, plot, simulate  # noqa: E402
+_common.setup()
+from mpsjax import checkpoint, config, io, plot, problem, simulate  # noqa: E402
 
 CASES = {
     "validation": "study_validation",
@@ -70,7 +67,7 @@ def case_config(name: str, args) -> config.Config:
     dt = dict(kv.split("=") for kv in args.case_dt).get(name) if args.case_dt else None
     if dt or args.dt:
         over["solver.dt"] = float(dt) if dt else args.dt
-    cfg = config.load(str(ROOT / "configs" / f"{CASES[name]}.toml"), over)
+    cfg = config.load(str(_common.CONFIGS / f"{CASES[name]}.toml"), over)
     return cfg.with_overrides({"run.snapshot_times": snapshot_times(cfg.motion.frequency, cfg.run.end_time)})
 
 
@@ -96,7 +93,7 @@ def run_case(name: str, cfg: config.Config, out: pathlib.Path, force: bool) -> d
         s = json.loads(summ.read_text())
         ser = io.read_series(str(summ.parent / "series.csv"))
         fastest = max(ser["max_speed"]) if ser.get("max_speed") else float("inf")
-        met = fastest <= simulate.speed_bound(cfg) and s["worst_cfl"] <= cfg.solver.cfl_max
+        met = fastest <= problem.speed_bound(cfg) and s["worst_cfl"] <= cfg.solver.cfl_max
         if s.get("status") == "ok" and met:
             print(f"{name}: kept the finished run in {d}", flush=True)
             return s
@@ -120,19 +117,16 @@ def table(rows: list[dict], out: pathlib.Path) -> None:
     cols = ["case", "dt", "omega", "baffle_z", "status", "simulated_s", "peak_P1", "dP1_vs_case1_pct", "peak_P2", "dP2_vs_case1_pct",
             "raw_peak_P1", "raw_peak_P2", "start_spike_P1", "noise_P1", "noise_P2", "cg_mean", "cg_max",
             "worst_cfl", "escaped", "wall_time_s"]
-    with open(out / "peaks.csv", "w") as fh:
-        fh.write(",".join(cols) + "\n")
-        for r in rows:
-            fh.write(",".join("" if r.get(c) is None else str(r.get(c)) for c in cols) + "\n")
-    fmt = lambda v, n=0: "–" if v is None or (isinstance(v, float) and math.isnan(v)) else (f"{v:+.1f} %" if n == 2 else f"{v:.{n}f}")
-    md = ["| case | run | Δt (s) | ω (rad/s) | baffle z (m) | peak P1 (Pa) | vs Case 1 | peak P2 (Pa) | vs Case 1 | raw peak P1 / P2 (Pa) | start spike P1 (Pa) | noise P1 / P2 (Pa rms) | CG mean / max | worst CFL | escaped | wall (s) |",
-          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for r in rows:
-        md.append(f"| {r['case']} | {r['status']}, {r['simulated_s']:.2f} s | {r['dt']:g} | {r['omega']:.1f} | {r['baffle_z'] if r['baffle_z'] is not None else '–'} | {fmt(r['peak_P1'])} | {fmt(r['dP1_vs_case1_pct'], 2)} | "
-                  f"{fmt(r['peak_P2'])} | {fmt(r['dP2_vs_case1_pct'], 2)} | {fmt(r['raw_peak_P1'])} / {fmt(r['raw_peak_P2'])} | {fmt(r['start_spike_P1'])} | "
-                  f"{fmt(r['noise_P1'])} / {fmt(r['noise_P2'])} | {r['cg_mean']:.0f} / {r['cg_max']} | {r['worst_cfl']:.3f} | {r['escaped']} | {r['wall_time_s']:.0f} |")
-    (out / "peaks.md").write_text("\n".join(md) + "\n")
-    print("\n".join(md))
+    pa, pct = "{:.0f}", "{:+.1f} %"
+    _common.write_table(rows, [out / "peaks.csv", out / "peaks.md"], [
+        ("case", "case"), ("run", lambda r: f"{r['status']}, {r['simulated_s']:.2f} s"), ("Δt (s)", ("dt", "g")),
+        ("ω (rad/s)", ("omega", ".1f")), ("baffle z (m)", "baffle_z"), ("peak P1 (Pa)", ("peak_P1", pa)),
+        ("vs Case 1", ("dP1_vs_case1_pct", pct)), ("peak P2 (Pa)", ("peak_P2", pa)), ("vs Case 1", ("dP2_vs_case1_pct", pct)),
+        ("raw peak P1 / P2 (Pa)", lambda r: f"{_common.fmt(r['raw_peak_P1'], pa)} / {_common.fmt(r['raw_peak_P2'], pa)}"),
+        ("start spike P1 (Pa)", ("start_spike_P1", pa)),
+        ("noise P1 / P2 (Pa rms)", lambda r: f"{_common.fmt(r['noise_P1'], pa)} / {_common.fmt(r['noise_P2'], pa)}"),
+        ("CG mean / max", lambda r: f"{r['cg_mean']:.0f} / {r['cg_max']}"), ("worst CFL", ("worst_cfl", ".3f")),
+        ("escaped", "escaped"), ("wall (s)", ("wall_time_s", ".0f"))], csv_columns=cols)
 
 
 def snapshot_figure(names: list[str], cfgs: dict, out: pathlib.Path) -> None:
@@ -163,15 +157,12 @@ def snapshot_figure(names: list[str], cfgs: dict, out: pathlib.Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--l0", type=float, default=0.007, help="particle spacing, m (default 0.007, the study's)")
-    ap.add_argument("--end-time", type=float, default=10.0, help="simulated time per case, s (default 10)")
+    _common.add_common_args(ap, l0=0.007, end_time=10.0, precision=None, out=_common.RESULTS / "study")
     ap.add_argument("--dim", type=int, default=2, choices=(2, 3))
-    ap.add_argument("--precision", choices=("float32", "float64"), default=None, help="default: the configs' (float64)")
     ap.add_argument("--dt", type=float, default=None, help="time step, s (default: the configs' 5e-4)")
     ap.add_argument("--case-dt", nargs="+", default=None, metavar="CASE=DT",
                     help="time step of a case, overriding --dt (e.g. case3=5e-4)")
     ap.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
-    ap.add_argument("--out", default=str(ROOT / "experiments" / "results" / "study"))
     ap.add_argument("--force", action="store_true", help="rerun cases that already finished")
     ap.add_argument("--progress", action="store_true", help="progress bar per case")
     args = ap.parse_args(argv)
@@ -183,7 +174,6 @@ def main(argv=None) -> int:
             ok = False
         if not ok:
             ap.error(f"--case-dt {kv!r}: expected CASE=DT with CASE one of {list(CASES)} and DT > 0 (s)")
-    simulate.enable_compilation_cache()
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cfgs = {n: case_config(n, args) for n in args.cases}

@@ -9,42 +9,35 @@ and writes reverse_memory.csv under --out.
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import jax
-jax.config.update("jax_enable_x64", True)  # float64 configs: a script sets it, the library does not
-from mpsjax import config, gradients, simulate  # noqa: E402
+import _common
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+_common.setup()
+from mpsjax import config, gradients, objectives, problem  # noqa: E402
+from mpsjax.design import Design  # noqa: E402
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--l0", type=float, default=0.01)
-    ap.add_argument("--end-time", type=float, default=2.0)
+    _common.add_common_args(ap, l0=0.01, end_time=2.0, out=_common.RESULTS)
     ap.add_argument("--remat", default="none,chunk,step,both")
-    ap.add_argument("--out", default=os.path.join(ROOT, "experiments", "results"))
     a = ap.parse_args(argv)
-    simulate.enable_compilation_cache()
-    cfg = config.load(os.path.join(ROOT, "configs", "study_case2.toml"),
+    cfg = config.load(str(_common.CONFIGS / "study_case2.toml"),
                       {"l0": a.l0, "run.end_time": a.end_time, "run.settle_time": 0.0, "solver.precision": "float64",
                        "baffles.0.thickness": max(0.014, a.l0)})
-    n = simulate.split(cfg)[2].rest.shape[0]
+    prob = problem.build(cfg)
+    design, obj = Design.of(cfg, ["baffles.0.height"]), objectives.parse(cfg, "peak:P1")
+    n = prob.consts.rest.shape[0]
     rows = []
     for r in a.remat.split(","):
-        m = gradients.reverse_memory(cfg, ["baffles.0.height"], "peak:P1", r)
+        m = gradients.reverse_memory(prob, design, obj, r)
         m.update(l0=a.l0, end_time_s=a.end_time, particles=n, steps=int(round(a.end_time / cfg.solver.dt)))
         rows.append(m)
         print(f"remat {r:5s}: temp {m['temp_bytes'] / 1e9:8.3f} GB, total {m['total_bytes'] / 1e9:8.3f} GB "
               f"(compile {m['compile_s']:.0f} s)", flush=True)
-    os.makedirs(a.out, exist_ok=True)
-    with open(os.path.join(a.out, "reverse_memory.csv"), "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    _common.write_table(rows, [os.path.join(a.out, "reverse_memory.csv")], echo=False)
     return 0
 
 

@@ -28,7 +28,6 @@ The machine is shared: a run's cost is its own median, so compare costs measured
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import os
@@ -36,13 +35,12 @@ import sys
 
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
+import _common
 
-import jax
-jax.config.update("jax_enable_x64", True)  # float64 configs: a script sets it, the library does not
-from mpsjax import bench, config, simulate, theory  # noqa: E402
+_common.setup()
+from mpsjax import bench, config, problem, simulate, theory  # noqa: E402
 from mpsjax.io import read_series  # noqa: E402
+from mpsjax.schedule import Schedule  # noqa: E402
 
 BASE = {"solver.precision": "float32", "solver.cg_tol": 1e-5, "solver.dt": 5e-4, "run.settle_time": 0.2,
         "run.progress": False, "run.checkpoint_keep": 0,
@@ -76,7 +74,7 @@ FIELDS = ["setting", "l0", "precision", "dt", "cg_tol", "status", "simulated_s",
           "P1_err_lin_pct", "P2_err_lin_pct", "P1_peak_err_lin_pct", "P2_peak_err_lin_pct"]
 
 
-CASE1 = os.path.join(os.path.dirname(HERE), "configs", "study_case1.toml")
+CASE1 = str(_common.CONFIGS / "study_case1.toml")
 
 
 def setting_config(name: str, end_time: float, path: str = CASE1) -> config.Config:
@@ -99,9 +97,8 @@ def run_setting(name: str, cfg: config.Config, raw: str, force: bool) -> tuple[d
 
 def memory_mb(cfg: config.Config) -> float:
     """XLA's memory of the compiled chunk (arguments + outputs + temporaries), MB."""
-    prep = simulate.prepare(cfg)
-    _, _, _, chunk = simulate.step_counts(cfg)
-    fn, _ = simulate.compiled_chunk(prep.static, chunk, prep.state, prep.params, prep.consts)
+    prep = problem.prepare(cfg)
+    fn, _ = problem.compiled_chunk(prep.static, Schedule.of(cfg).chunk, prep.state, prep.params, prep.consts)
     m = fn.memory_analysis()
     if m is None:
         return float("nan")
@@ -157,7 +154,7 @@ def peer_cost(path: str):
     if not os.path.exists(path):
         return []
     out = []
-    for r in csv.DictReader(open(path)):
+    for r in _common.read_rows(path):
         if r.get("case") != "still_tank":
             continue
         c = float(r["wall_s_per_sim_s"])
@@ -215,36 +212,25 @@ def chart(rows: list[dict], path: str, peers) -> None:
     plt.close(fig)
 
 
-def table(rows: list[dict]) -> str:
-    head = ("| setting | particles | status | cost s/sim-s (q25-q75) | compile s | memory MB | CG it | "
-            "P1 err vs ref | P2 err vs ref | P1 peak vs ref | P1 err vs linear | P2 err vs linear |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|")
-    lines = [head]
-    for r in rows:
-        lines.append(
-            f"| {r['setting']} | {r['particles']} | {r['status']} ({r['simulated_s']:.2f} s) | "
-            f"{r['cost_s_per_sim_s']:.3g} ({r['cost_q25']:.3g}-{r['cost_q75']:.3g}) | {r['compile_s']:.1f} | "
-            f"{r['memory_mb']:.0f} | {r['cg_mean']:.1f} | {r['P1_err_ref_pct']:.2f} % | {r['P2_err_ref_pct']:.2f} % | "
-            f"{r['P1_peak_err_ref_pct']:+.1f} % | {r['P1_err_lin_pct']:.2f} % | {r['P2_err_lin_pct']:.2f} % |")
-    return "\n".join(lines)
+COLUMNS = {"setting": "setting", "particles": "particles",
+           "status": lambda r: f"{r['status']} ({r['simulated_s']:.2f} s)",
+           "cost s/sim-s (q25-q75)": lambda r: f"{r['cost_s_per_sim_s']:.3g} ({r['cost_q25']:.3g}-{r['cost_q75']:.3g})",
+           "compile s": ("compile_s", ".1f"), "memory MB": ("memory_mb", ".0f"), "CG it": ("cg_mean", ".1f"),
+           "P1 err vs ref": ("P1_err_ref_pct", "{:.2f} %"), "P2 err vs ref": ("P2_err_ref_pct", "{:.2f} %"),
+           "P1 peak vs ref": ("P1_peak_err_ref_pct", "{:+.1f} %"), "P1 err vs linear": ("P1_err_lin_pct", "{:.2f} %"),
+           "P2 err vs linear": ("P2_err_lin_pct", "{:.2f} %")}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--end-time", type=float, default=1.0)
     ap.add_argument("--config", default=CASE1, help="scene (default configs/study_case1.toml)")
-    ap.add_argument("--only", nargs="*", default=None, help="setting names (default all; the reference always runs)")
+    _common.add_common_args(ap, end_time=1.0, only=SETTINGS, out=_common.RESULTS / "speed_vs_accuracy.csv")
     ap.add_argument("--force", action="store_true", help="rerun settings that have a finished run")
     ap.add_argument("--cost-repeats", type=int, default=7,
                     help="rounds of the interleaved timing pass (0: take the cost from each run's own chunks)")
-    ap.add_argument("--raw", default=os.path.join(HERE, "results", "raw", "speed_vs_accuracy"))
-    ap.add_argument("--out", default=os.path.join(HERE, "results", "speed_vs_accuracy.csv"))
+    ap.add_argument("--raw", default=str(_common.RESULTS / "raw" / "speed_vs_accuracy"))
     a = ap.parse_args(argv)
-    simulate.enable_compilation_cache()
     names = [n for n in SETTINGS if a.only is None or n in a.only or n == REFERENCE]
-    bad = [n for n in (a.only or []) if n not in SETTINGS]
-    if bad:
-        ap.error(f"unknown setting(s) {bad}; choose from {list(SETTINGS)}")
     names = [REFERENCE] + [n for n in names if n != REFERENCE]
     results = {}
     for n in names:
@@ -280,18 +266,10 @@ def main(argv=None) -> int:
             **{f"{k.replace('_err', '_err_ref')}_pct": v for k, v in e_ref.items()},
             **{f"{k.replace('_err', '_err_lin')}_pct": v for k, v in e_lin.items()},
         })
-    md = table(rows)
-    print(md)
-    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
-    with open(a.out, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=FIELDS)
-        w.writeheader()
-        w.writerows(rows)
     base = os.path.splitext(a.out)[0]
-    with open(base + ".md", "w") as fh:
-        fh.write(md + "\n")
-    chart(rows, base + ".png", peer_cost(os.path.join(HERE, "results", "peers", "jaxsph.csv")))
-    print(f"written {a.out}, {base}.md, {base}.png", file=sys.stderr)
+    _common.write_table(rows, [a.out, base + ".md"], COLUMNS, csv_columns=FIELDS)
+    chart(rows, base + ".png", peer_cost(str(_common.RESULTS / "peers" / "jaxsph.csv")))
+    print(f"written {base}.png", file=sys.stderr)
     return 0
 
 

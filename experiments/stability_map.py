@@ -36,7 +36,6 @@ Writes the CSV, a Markdown table beside it (.md) and a chart (.png).  Each run's
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import os
@@ -47,14 +46,13 @@ import time
 
 import numpy as np
 
-import jax
-jax.config.update("jax_enable_x64", True)  # float64 configs: a script sets it, the library does not
-from mpsjax import config, simulate
-from mpsjax.io import read_pvd, read_series, read_vtp
-from mpsjax.kernels import reference, weight_np
+import _common
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-DATA = ROOT / "tests" / "data"  # published reference data, see tests/data/README.md
+_common.setup()
+from mpsjax import config, simulate  # noqa: E402
+from mpsjax.io import read_pvd, read_series, read_vtp  # noqa: E402
+from mpsjax.kernels import reference, weight_np  # noqa: E402
+
 L_DB = 0.146  # dam-break column width, m
 SPEED_FACTOR = 3.0
 NOISE_WINDOW = 0.05  # s, moving-average width of the high-pass
@@ -103,11 +101,11 @@ ROWS = [
 
 
 def load_ref():
-    return np.loadtxt(DATA / "koshizuka_oka_1996_front_pysph.csv", delimiter=",", comments="#", skiprows=3)
+    return np.loadtxt(_common.DATA / "koshizuka_oka_1996_front_pysph.csv", delimiter=",", comments="#", skiprows=3)
 
 
 def scene_config(scene: str, row_ov: dict, a) -> config.Config:
-    base = config.load(str(ROOT / SCENES[scene]["path"]))
+    base = config.load(str(_common.ROOT / SCENES[scene]["path"]))
     # each row changes one setting from the package defaults: the study configs' own form
     # (P_j + P_i, uncorrected, Lee's collision) is pinned back to the default first
     ov = {**config.DEFAULT_GRADIENT_FORM, **row_ov}
@@ -224,25 +222,15 @@ def analyse(scene: str, cfg: config.Config, s: dict, out: str, wall: float) -> d
     return res
 
 
-def fmt(v, spec):
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "–"
-    return format(v, spec)
+fmt = _common.fmt  # one cell: "–" for None or NaN
 
 
-def write_md(rows, path):
-    md = ["| scene | setting | dt, s | result | t fail, s | speed > onset bound at, s | escaped | CFL before fail | "
-          "P1 noise (0.05 s high-pass), Pa | n drift, % (at s) | front err T=1.94 | CG it/step | wall, s |",
-          "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        drift = "–" if not math.isfinite(r["nd_drift_pct"]) else f"{r['nd_drift_pct']:+.2f} ({r['nd_drift_at_s']:.2f})"
-        md.append(f"| {r['scene']} | {r['label']} | {r['dt']:.3g} | {r['failure']} | {fmt(r['t_fail_s'], '.2f')} | "
-                  f"{fmt(r['t_onset_s'], '.2f')} | {r['escaped']} | {fmt(r['cfl_before_fail'], '.2f')} | "
-                  f"{fmt(r['P1_noise_hp_Pa'], '.1f')} | {drift} | {fmt(r['front_err_pct'], '+.1f')}{'' if not math.isfinite(r['front_err_pct']) else ' %'} | "
-                  f"{r['cg_mean']:.1f} | {r['wall_s']:.0f} |")
-    text = "\n".join(md)
-    pathlib.Path(path).write_text(text + "\n")
-    return text
+COLUMNS = {"scene": "scene", "setting": "label", "dt, s": ("dt", ".3g"), "result": "failure",
+           "t fail, s": ("t_fail_s", ".2f"), "speed > onset bound at, s": ("t_onset_s", ".2f"), "escaped": "escaped",
+           "CFL before fail": ("cfl_before_fail", ".2f"), "P1 noise (0.05 s high-pass), Pa": ("P1_noise_hp_Pa", ".1f"),
+           "n drift, % (at s)": lambda r: fmt(r["nd_drift_pct"], "+.2f") + (
+               f" ({r['nd_drift_at_s']:.2f})" if math.isfinite(r["nd_drift_pct"]) else ""),
+           "front err T=1.94": ("front_err_pct", "{:+.1f} %"), "CG it/step": ("cg_mean", ".1f"), "wall, s": ("wall_s", ".0f")}
 
 
 def plot(rows, path, scenes):
@@ -301,26 +289,18 @@ def plot(rows, path, scenes):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--l0", type=float, default=0.02, help="tank resolution, m")
+    _common.add_common_args(ap, l0=0.02, precision="float64", out=_common.RESULTS / "stability_map.csv",
+                            only=[*SCENES, *(r[0] for r in ROWS)], work="/tmp/mpsjax_stability_map", fresh=True)
     ap.add_argument("--db-l0", type=float, default=0.0073, help="dam-break resolution, m (L/20, the config's)")
     ap.add_argument("--end-time", type=float, default=3.0, help="tank runs, s")
     ap.add_argument("--db-end-T", type=float, default=2.5, help="dam break to T = t sqrt(2g/L)")
-    ap.add_argument("--precision", default="float64")
-    ap.add_argument("--only", nargs="*", default=None,
-                    help="scene names and/or row ids (" + " ".join(r[0] for r in ROWS) + "); a run must match both kinds given")
-    ap.add_argument("--out", default="experiments/results/stability_map.csv")
-    ap.add_argument("--work", default="/tmp/mpsjax_stability_map", help="run directories and cached results")
-    ap.add_argument("--fresh", action="store_true", help="rerun even where a cached result exists")
     ap.add_argument("--reverse", action="store_true", help="go through the rows last to first (to share a scene with a second process)")
     ap.add_argument("--skip-busy", action="store_true", help="skip a row whose run directory exists without a result (another process is on it)")
     ap.add_argument("--reanalyse", action="store_true", help="recompute cached results from their run directories (no rerun)")
     a = ap.parse_args(argv)
-    simulate.enable_compilation_cache()
-    only = set(a.only or [])
+    only = set(a.only or [])  # scene names and/or row ids: a run must match both kinds given
     want_sc = only & set(SCENES) or set(SCENES)
     want_rows = only & {r[0] for r in ROWS} or {r[0] for r in ROWS}
-    if only - set(SCENES) - {r[0] for r in ROWS}:
-        ap.error(f"--only: unknown {sorted(only - set(SCENES) - {r[0] for r in ROWS})}")
     results = []
     for sc in SCENES:
         for rid, label, ov in (ROWS[::-1] if a.reverse else ROWS):
@@ -353,12 +333,7 @@ def main(argv=None):
                   f"front={fmt(res['front_err_pct'], '+.1f')} cg={res['cg_mean']:.1f} wall={res['wall_s']:.0f}s", flush=True)
     if not results:
         return 0
-    os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
-    with open(a.out, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(results[0]))
-        w.writeheader()
-        w.writerows(results)
-    print(write_md(results, pathlib.Path(a.out).with_suffix(".md")))
+    _common.write_table(results, a.out, COLUMNS)
     plot(results, pathlib.Path(a.out).with_suffix(".png"), list(SCENES))
     return 0
 

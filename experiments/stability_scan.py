@@ -9,16 +9,16 @@ the last 20 % of the run against rho g d (d = effective water depth above the pr
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import sys
 
 import numpy as np
 
-import jax
-jax.config.update("jax_enable_x64", True)  # float64 configs: a script sets it, the library does not
-from mpsjax import config, simulate
-from mpsjax.io import read_series
+import _common
+
+_common.setup()
+from mpsjax import config, simulate  # noqa: E402
+from mpsjax.io import read_series  # noqa: E402
 
 BARE = {"solver.gradient": "sum", "solver.gradient_correction": False, "solver.wall_pressure_in_gradient": "solved",
         "solver.surface_fluid": "F", "solver.surface_wall": "F_or_nd", "solver.surface_nd_beta": 0.97,
@@ -48,22 +48,19 @@ VARIANTS = {
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--l0", type=float, default=0.02)
-    ap.add_argument("--end-time", type=float, default=1.0)
-    ap.add_argument("--precision", default="float64")
-    ap.add_argument("--only", nargs="*", default=None, help="row labels to run (the text before the first space: 1 .. 10, A .. F)")
-    ap.add_argument("--out", default="experiments/results/stability_scan.csv")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    # --only: the row labels, the text before the first space (1 .. 10, A .. F)
+    _common.add_common_args(ap, l0=0.02, end_time=1.0, precision="float64", only=[n.split()[0] for n in VARIANTS],
+                            work="/tmp/mpsjax_scan", out=_common.RESULTS / "stability_scan.csv")
     a = ap.parse_args(argv)
-    simulate.enable_compilation_cache()
-    base = config.load("configs/hydrostatic.toml")
+    base = config.load(str(_common.CONFIGS / "hydrostatic.toml"))
     rows = []
     for name, ov in VARIANTS.items():
         if a.only and not any(name.startswith(s + " ") for s in a.only):
             continue
         cfg = base.with_overrides({"l0": a.l0, "run.end_time": a.end_time, "solver.precision": a.precision,
                                    "solver.cg_tol": 1e-8 if a.precision == "float64" else 1e-5, **ov})
-        out = f"/tmp/mpsjax_scan/{abs(hash(name))}"
+        out = os.path.join(a.work, name.split()[0])
         s = simulate.run(cfg, out, progress=False, overwrite=True)
         d = read_series(os.path.join(out, "series.csv"))
         n = len(d["time"])
@@ -78,11 +75,7 @@ def main(argv=None):
             res[f"{p.name}_std_Pa"] = v.std() if len(v) else float("nan")
         rows.append(res)
         print(" | ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in res.items()), flush=True)
-    os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
-    with open(a.out, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    _common.write_table(rows, [a.out], echo=False)
 
 
 if __name__ == "__main__":

@@ -14,7 +14,6 @@ Each run's row is cached beside its run directory under --work; --fresh reruns.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import pathlib
@@ -22,12 +21,12 @@ import sys
 
 import numpy as np
 
-import jax
-jax.config.update("jax_enable_x64", True)  # float64 configs: a script sets it, the library does not
-from mpsjax import config, simulate
-from mpsjax.io import read_series
+import _common
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+_common.setup()
+from mpsjax import config, simulate  # noqa: E402
+from mpsjax.io import read_series  # noqa: E402
+
 STUDY = {"solver.gradient": "sum", "solver.gradient_correction": False, "solver.wall_pressure_in_gradient": "solved",
          "solver.collision_model": "lee"}
 VARIANTS = {
@@ -72,18 +71,10 @@ def measure(out: str, s: dict) -> dict:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--l0", type=float, default=0.01)
-    ap.add_argument("--end-time", type=float, default=2.0)
-    ap.add_argument("--precision", choices=("float32", "float64"), default="float32")
-    ap.add_argument("--only", nargs="*", default=None, help="variants: " + " ".join(VARIANTS))
-    ap.add_argument("--work", default="/tmp/mpsjax_still_water")
-    ap.add_argument("--fresh", action="store_true")
-    ap.add_argument("--out", default="experiments/results/still_water.csv")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    _common.add_common_args(ap, l0=0.01, end_time=2.0, precision="float32", only=VARIANTS, work="/tmp/mpsjax_still_water",
+                            fresh=True, out=_common.RESULTS / "still_water.csv")
     a = ap.parse_args(argv)
-    if a.only and set(a.only) - set(VARIANTS):
-        ap.error(f"--only: unknown {sorted(set(a.only) - set(VARIANTS))}")
-    simulate.enable_compilation_cache()
     rows = []
     for name, (label, ov) in VARIANTS.items():
         if a.only and name not in a.only:
@@ -96,7 +87,7 @@ def main(argv=None):
         if cache.exists() and not a.fresh:
             row = json.loads(cache.read_text())
         else:
-            cfg = config.load(str(ROOT / "configs" / "hydrostatic.toml"), over)
+            cfg = config.load(str(_common.CONFIGS / "hydrostatic.toml"), over)
             s = simulate.run(cfg, out, progress=False, overwrite=True)
             row = {"variant": name, "label": label, "l0": a.l0, "end_time": a.end_time, "precision": a.precision,
                    **measure(out, s)}
@@ -105,18 +96,8 @@ def main(argv=None):
         print(row, flush=True)
     if not rows:
         return 0
-    keys = []
-    for r in rows:
-        keys += [k for k in r if k not in keys]
     out = pathlib.Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-    md = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-    md += ["| " + " | ".join(str(r.get(k, "–")) for k in keys) + " |" for r in rows]
-    out.with_suffix(".md").write_text("\n".join(md) + "\n")
+    _common.write_table(rows, out, echo=False)
     print(f"wrote {out} and {out.with_suffix('.md')}")
     return 0
 

@@ -27,12 +27,12 @@ _API = {
     "load": "config", "loads": "config", "Config": "config", "ConfigError": "config", "bundled": "config",
     "TRACED": "traced",
     "build": "problem", "Problem": "problem", "with_param": "problem", "get_param": "problem",
-    "params_of": "problem", "enable_compilation_cache": "problem",
+    "params_of": "problem", "enable_compilation_cache": "compilation",
     "run": "simulate", "run_batch": "simulate", "rollout": "simulate", "Rollout": "simulate", "BatchResult": "simulate",
     "SaveAt": "records",
     "run_sweep": "sweep",
-    "Failure": "health",
-    "objectives": None, "gradients": None, "optimize": None, "theory": None, "analysis": None, "plot": None,
+    "Result": "result", "Schedule": "schedule", "Design": "design", "Objective": "objectives",
+    "objectives": None, "design": None, "estimators": None, "gradients": None, "optimize": None, "theory": None, "analysis": None, "plot": None,
     "io": None, "devices": None, "sweep": None, "simulate": None, "problem": None, "config": None,
 }
 

@@ -38,6 +38,14 @@ def fit_harmonics(t, y, omegas) -> dict:
             "residual_rms": float(np.sqrt(np.mean((y - M @ coef) ** 2)))}
 
 
+def phasor(t, y, omega, other_omegas=()) -> complex:
+    """Complex amplitude A e^{i phase} (unit of y) of y ~ c + A sin(omega t + phase) + (sinusoids
+    at other_omegas, fitted alongside: a free oscillation, say), the convention of
+    :func:`mpsjax.theory.pressure_harmonic`.  t: (N,) s; y: (N,); omega, other_omegas: rad/s."""
+    f = fit_harmonics(t, y, [omega, *np.atleast_1d(other_omegas)])
+    return complex(f["amplitude"][0] * np.exp(1j * f["phase"][0]))
+
+
 def _sinusoid_residual(t, y, omega, decay=0.0):
     """Sum of squared residuals (unit of y squared) of the best least-squares fit
     c + exp(-decay (t - t_mid)) (a sin(omega t) + b cos(omega t)); omega rad/s, decay 1/s."""

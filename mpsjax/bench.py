@@ -45,60 +45,41 @@ def warmed(cfg: config.Config, warm: float, steps: int) -> Warm:
     import jax
     import jax.numpy as jnp
 
-    from . import simulate
+    from . import problem, simulate
+    from .records import SaveAt
 
     c = cfg.with_overrides({"run.end_time": warm, "run.progress": False, "run.snapshot_times": [],
                             "run.peak_after": 0.0, "run.output_interval": min(cfg.run.output_interval, warm)})
-    prob = simulate.build(c)
+    prob = problem.build(c)
     res = simulate.run_batch(c, jax.tree.map(lambda a: jnp.asarray(a)[None], prob.params), None, problem=prob,
-                             saveat=simulate.SaveAt(series=False, snapshots=False, checkpoints=False), progress=False)
+                             saveat=SaveAt(series=False, snapshots=False, checkpoints=False), progress=False)
     if res.status[0] != "ok":
         raise RuntimeError(f"the warm-up run (l0 = {cfg.l0}, dt = {cfg.solver.dt}) did not finish: {res.summaries[0]['message']}")
     st, params, consts = res.static, prob.params, prob.consts
     state = jax.tree.map(lambda a: jnp.asarray(a[0]), res.state)
-    fn, compile_s = simulate.compiled_chunk(st, steps, state, params, consts)
+    fn, compile_s = problem.compiled_chunk(st, steps, state, params, consts)
     return Warm(fn, state, params, consts, st, steps, compile_s)
 
 
-def plain_run(cfg: config.Config):
-    """The bare compiled chunk of :mod:`mpsjax.problem` driven by a plain loop over a config's
-    steps (its relaxed start first), with none of the driver's records, files or checks: the
-    reference the driver is measured and tested against.  Returns (final State, per-step probes
-    (S, P) Pa as numpy, seconds of running after the relaxed start)."""
-    import jax.numpy as jnp
-
-    from . import problem
-
-    prob = problem.build(cfg)
-    n_total, settle, _, L = problem.step_counts(cfg)
-    state = problem.init_state(prob.static, prob.consts, prob.params, problem.start_time(cfg))
-    fn, _ = problem.compiled_chunk(prob.static, L, state, prob.params, prob.consts)
-    p_s = problem.settle_params(cfg, prob.params)
-    while int(state.step) < settle:
-        state, _ = fn(state, p_s, prob.consts, jnp.int32(settle))
-    state = state._replace(t=jnp.zeros_like(state.t), step=jnp.int32(0))
-    probes, t0 = [], time.perf_counter()
-    while int(state.step) < n_total:
-        k = int(state.step)
-        state, obs = fn(state, prob.params, prob.consts, jnp.int32(n_total))
-        probes.append(np.asarray(obs.probes)[: min(L, n_total - k)])
-    return state, np.concatenate(probes), time.perf_counter() - t0
-
-
 def timed_chunk(w: Warm) -> tuple[float, dict]:
-    """One chunk of ``w`` from its state: (wall seconds per step, observables as numpy).  Raises
-    RuntimeError when the chunk failed (NaN, escape, neighbour overflow, CG, CFL or speed): a
-    timing of a broken state is not a timing of the solver."""
+    """One chunk of ``w`` from its state: (wall seconds per step, observables as numpy, the
+    neighbour demand as a field ``demand``).  Raises RuntimeError when the chunk failed (a
+    :class:`mpsjax.result.Result` other than OK, or a neighbour overflow): a timing of a broken
+    state is not a timing of the solver."""
     import jax
     import jax.numpy as jnp
 
+    from . import neighbors
+    from .result import Result
 
     big = jnp.int32(2**30)
     t0 = time.perf_counter()
     _, obs = jax.block_until_ready(w.fn(w.state, w.params, w.consts, big))
     dt = (time.perf_counter() - t0) / w.steps
-    o = {k: np.asarray(v) for k, v in obs._asdict().items()}
-    bad = [k for k in ("nan", "escaped", "overflow", "cg_fail", "cfl_fail", "speed_fail") if k in o and np.any(o[k])]
+    o = {k: (neighbors.Demand(*map(np.asarray, v)) if k == "demand" else np.asarray(v)) for k, v in obs._asdict().items()}
+    bad = sorted({Result(int(c)).name for c in o["result"] if c != Result.OK})
+    if np.any(neighbors.overflows(w.static.spec, o["demand"])):
+        bad.append("neighbour overflow")
     if bad:
         raise RuntimeError(f"the timed chunk failed ({', '.join(bad)}): not timing a broken state")
     return dt, o
@@ -115,7 +96,7 @@ def bench_case(cfg: config.Config, steps: int, repeats: int) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from . import neighbors, scene, simulate
+    from . import neighbors, problem, scene
 
     w = warmed(cfg, 0.05, steps)
     st, params, consts, state, compile_s = w.static, w.params, w.consts, w.state, w.compile_s
@@ -136,8 +117,8 @@ def bench_case(cfg: config.Config, steps: int, repeats: int) -> dict:
         nl = build(st.spec, state.pos, active)
     jax.block_until_ready(nl)
     t_nbr = (time.perf_counter() - t0) / steps
-    st1 = st._replace(cg_max_iter=1)
-    fn1, _ = simulate.compiled_chunk(st1, steps, state, params, consts)
+    st1 = st._replace(pressure=st.pressure._replace(cg_max_iter=1))
+    fn1, _ = problem.compiled_chunk(st1, steps, state, params, consts)
     jax.block_until_ready(fn1(state, params, consts, big))
     t0 = time.perf_counter()
     jax.block_until_ready(fn1(state, params, consts, big))
@@ -146,7 +127,7 @@ def bench_case(cfg: config.Config, steps: int, repeats: int) -> dict:
     share_solve = max(0.0, (t_step - t_cg1) / t_step * it / max(it - 1.0, 1.0))
     n = int(np.asarray(active).sum())
     pps = [n / t for t in times]
-    return {"l0": cfg.l0, "precision": cfg.solver.precision, "preconditioner": st.cg_preconditioner, "particles": n,
+    return {"l0": cfg.l0, "precision": cfg.solver.precision, "preconditioner": st.pressure.cg_preconditioner, "particles": n,
             "fluid": int((np.asarray(consts.kind) == scene.FLUID).sum()), "compile_s": compile_s,
             "s_per_step": t_step, "s_per_step_std": float(np.std(times)), "particle_steps_per_s": float(np.mean(pps)),
             "particle_steps_per_s_std": float(np.std(pps)), "cg_iters_mean": it,
@@ -236,7 +217,7 @@ def parser():
 
 
 if __name__ == "__main__":
-    from . import simulate
+    from . import compilation
 
-    simulate.enable_compilation_cache()
+    compilation.enable_compilation_cache()
     sys.exit(main(parser().parse_args()))

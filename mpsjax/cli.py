@@ -204,9 +204,9 @@ def main(argv=None) -> int:
             jax.config.update("jax_num_cpu_devices", cpu_device_count(args.cpu_devices, _member_count(args, extra)))
         except RuntimeError:  # JAX already started in this process (main() called from Python): its devices stay
             pass
-    from . import problem
+    from . import compilation
 
-    problem.enable_compilation_cache()
+    compilation.enable_compilation_cache()
     try:
         if args.cmd == "bench":
             from .bench import main as bench_main
@@ -261,6 +261,7 @@ def parse_seeds(cfg, text: str) -> list[int]:
 def _check_design_args(args, cfg) -> dict:
     """Validate sweep/grad/optimize arguments before jax is imported (ConfigError naming them)."""
     from . import objectives
+    from .design import Design
     from .traced import member_configs, parse_values, traced_key
 
     extra = {}
@@ -278,21 +279,17 @@ def _check_design_args(args, cfg) -> dict:
         if args.batch is not None and args.batch < 1:
             raise ConfigError("--batch", args.batch, "must be >= 1")
         return extra
-    obj = objectives.parse(cfg, args.objective)
-    if args.temperature is not None and not args.temperature > 0:
-        raise ConfigError("--temperature", args.temperature, "must be > 0 (Pa)")
-    extra["temperature"] = args.temperature if args.temperature is not None else objectives.DEFAULT_TEMPERATURE
+    window = None
     if args.window is not None:
         try:
-            w = tuple(float(v) for v in args.window.split(","))
-            if len(w) != 2:
+            window = tuple(float(v) for v in args.window.split(","))
+            if len(window) != 2:
                 raise ValueError
         except ValueError:
             raise ConfigError("--window", args.window, "must be 'T0,T1' (seconds)") from None
-        extra["window"] = objectives.window_of(cfg, w, obj)
-    else:
-        objectives.window_of(cfg, None, obj)  # the default window must hold what the objective reads
-        extra["window"] = None
+    temperature = args.temperature if args.temperature is not None else objectives.DEFAULT_TEMPERATURE
+    extra["objective"] = objectives.parse(cfg, args.objective, window, temperature)  # parsed once, here
+    extra["design"] = Design.of(cfg, keys)
     from . import estimators
 
     extra["seeds"] = None if args.seeds is None else parse_seeds(cfg, args.seeds)
@@ -343,53 +340,11 @@ def _design(args, cfg, extra) -> int:
                 print(f"mpsjax: {args.param} = {m['value']:g}{seed}: {m['message']}", file=sys.stderr)
         return 3 if res["failed"] else 0
     if args.cmd == "grad":
-        from . import gradients
-
-        from . import estimators, problem
-
-        t0 = time.perf_counter()
-        kw = dict(window=extra["window"], temperature=extra["temperature"])
-        one = len(args.param) == 1
-        if one:
-            at = float(problem.get_param(problem.params_of(cfg), args.param[0]))
-            r = estimators.estimate(cfg, args.param[0], args.objective, [at], args.estimator, sigma=args.sigma,
-                                    pairs=extra["pairs"], seeds=extra["seeds"],
-                                    window_s=args.window_s or estimators.DEFAULT_WINDOW_S, mode=args.mode,
-                                    progress=_progress(args, cfg), **kw)[0]
-            out = {"param": args.param[0], "objective": args.objective, **{k: v for k, v in r.items() if k != "samples"},
-                   "temperature": extra["temperature"], "window": extra["window"], "samples": r.get("samples")}
-        else:  # exact, several parameters at once (one realisation)
-            if args.mode == "forward":
-                r = gradients.forward(cfg, args.param, args.objective, progress=_progress(args, cfg), **kw)[0]
-            else:
-                r = gradients.reverse(cfg, args.param, args.objective, remat=args.remat, **kw)[0]
-            out = {"param": args.param, "objective": args.objective, "estimator": "exact", "mode": args.mode,
-                   "at": r["values"], "value": r["value"], "grad": r["grad"], "stderr": None,
-                   "stderr_note": "one realisation: a standard error needs one --param and two or more --seeds",
-                   "cost_forward_runs": estimators.cost("exact", 1, args.mode, directions=len(args.param)),
-                   "warnings": estimators.horizon_warnings(cfg, "exact"),
-                   "temperature": extra["temperature"], "window": extra["window"], "status": r["status"], "message": r["message"]}
-        import math
-
-        import numpy as np
-
-        if out.get("grad") is not None and not all(map(math.isfinite, np.atleast_1d(out["grad"]))):
-            out.update(grad=None, status="diverged", message="the tangent overflowed: the derivative grew past the "
-                       f"floating-point range ({cfg.solver.precision}); no gradient is reported")
-        for w in out.get("warnings") or []:
-            print(f"mpsjax: warning: {w}", file=sys.stderr)
-        if out["status"] != "ok":
-            print(f"mpsjax: {out['status']}: {out['message']}", file=sys.stderr)
-        if args.fd is not None:
-            fd = gradients.finite_difference(cfg, args.param[0], args.objective, args.fd, **kw)
-            out["fd"], out["fd_h"] = fd["fd"], args.fd
-        out["wall_s"] = time.perf_counter() - t0
-        print(json.dumps(out))
-        return 0 if out["status"] == "ok" else 3
+        return _grad(args, cfg, extra)
     from . import optimize, plot
 
-    res = optimize.optimize(cfg, args.param, args.objective, extra["bounds"], extra["starts"], iters=args.iters, lr=args.lr,
-                            window=extra["window"], temperature=extra["temperature"], out_dir=args.out,
+    res = optimize.optimize(cfg, args.param, extra["objective"], extra["bounds"], extra["starts"], iters=args.iters, lr=args.lr,
+                            out_dir=args.out,
                             progress=cfg.run.progress, estimator=args.estimator, sigma=args.sigma, pairs=extra["pairs"],
                             seeds=extra["seeds"], window_s=args.window_s)
     if args.out is not None:
@@ -399,6 +354,46 @@ def _design(args, cfg, extra) -> int:
     print(json.dumps({"best": res["best"], "final": res["final"], "estimator": res["estimator"],
                       "cost_forward_runs": res["cost_forward_runs"], "warnings": res["warnings"], "wall_s": res["wall_s"]}))
     return 0 if res["best"] is not None else 3
+
+
+def _grad(args, cfg, extra) -> int:
+    """`mpsjax grad`: the estimate (one --param) or the exact gradient (several), as one JSON line;
+    exit 3 when it is not 'ok'."""
+    from . import estimators, gradients, problem
+
+    t0 = time.perf_counter()
+    obj, design = extra["objective"], extra["design"]
+    prob = problem.build(cfg)
+    meta = {"temperature": obj.temperature, "window": obj.window}
+    if len(design.keys) == 1:
+        at = float(design.values_of(prob.params)[0])
+        (r,), prob = estimators.estimate(prob, design.keys[0], obj, [at], args.estimator, sigma=args.sigma,
+                                         pairs=extra["pairs"], seeds=extra["seeds"],
+                                         window_s=args.window_s or estimators.DEFAULT_WINDOW_S, mode=args.mode,
+                                         progress=_progress(args, cfg))
+        d = r.as_dict()
+        out = {"param": design.keys[0], "objective": obj.text, **{k: v for k, v in d.items() if k != "samples"},
+               **meta, "samples": d["samples"]}
+    else:  # exact, several parameters at once (one realisation)
+        if args.mode == "forward":
+            (r,), prob = gradients.forward(prob, design, obj, progress=_progress(args, cfg))
+        else:
+            (r,), prob = gradients.reverse(prob, design, obj, remat=args.remat)
+        out = {"param": list(design.keys), "objective": obj.text, "estimator": "exact", "mode": args.mode,
+               "at": r.values, "value": r.value, "grad": r.grad, "stderr": None,
+               "stderr_note": "one realisation: a standard error needs one --param and two or more --seeds",
+               "cost_forward_runs": estimators.cost("exact", 1, args.mode, directions=len(design.keys)),
+               "warnings": estimators.horizon_warnings(cfg, "exact"), **meta, "status": r.status, "message": r.message}
+    for w in out.get("warnings") or []:
+        print(f"mpsjax: warning: {w}", file=sys.stderr)
+    if out["status"] != "ok":
+        print(f"mpsjax: {out['status']}: {out['message']}", file=sys.stderr)
+    if args.fd is not None:
+        fd, prob = gradients.finite_difference(prob, design.keys[0], obj, args.fd)
+        out["fd"], out["fd_h"] = fd["fd"], args.fd
+    out["wall_s"] = time.perf_counter() - t0
+    print(json.dumps(out))
+    return 0 if out["status"] == "ok" else 3
 
 
 def main_exit() -> None:

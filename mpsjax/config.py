@@ -75,33 +75,33 @@ SECTIONS: dict[str, dict[str, F]] = {
         "surface_nd_beta": _num("float", 0.90, "number-density test threshold beta: 'n* < beta n0'", lo=0.0, hi=1.0),
         "surface_fluid": F("str", "F_or_nd", "free-surface rule for fluid particles: |F| test only, both tests, or either", choices=("F", "F_and_nd", "F_or_nd")),
         "surface_wall": F("str", "F_or_nd", "free-surface (dry) rule for wall particles: |F| test only, or either test", choices=("F", "F_or_nd")),
-        "density_source": F("str", "compression", "number-density part of the source: 'full' (n*-n0); 'compression' (max(n*-n0, 0)); 'interior' (full where no free-surface particle is within re_nd, compression only next to the surface, whose deficient support is no density error)", choices=("full", "compression", "interior")),
+        "density_source": F("str", "compression", "number-density part of the source: 'full' n*-n0, 'compression' max(n*-n0, 0), 'interior' full except within re_nd of the surface", choices=("full", "compression", "interior")),
         "cg_tol": _num("float", 1e-8, "relative residual at which CG stops", lo=0.0, hi=0.1, lo_open=True),
         "cg_max_iter": _num("int", 1000, "CG iteration cap (hitting it is a reported failure)", lo=1, hi=100000),
         "cg_warm_start": F("bool", True, "start CG from the last step's pressure (false: from zero)"),
-        "cg_preconditioner": F("str", "auto", "CG preconditioner: 'jacobi' (the diagonal), 'multigrid' (a V-cycle over the neighbour cells, mpsjax.multigrid: iterations that grow little with resolution), 'none', or 'auto': multigrid from 4,000 active particles (where it was measured to pay: 1.2 times faster than Jacobi at 4,492 in float64, 1.5 times in float32), Jacobi below", choices=("auto", "jacobi", "multigrid", "none")),
+        "cg_preconditioner": F("str", "auto", "CG preconditioner: the diagonal ('jacobi'), a multigrid V-cycle, none, or 'auto': multigrid from 4,000 active particles, else Jacobi", choices=("auto", "jacobi", "multigrid", "none")),
         "precision": F("str", "float64", "floating-point precision of the particle state", choices=("float32", "float64")),
         "gradient": F("str", "diff", "pressure-gradient pair term: 'sum' (P_j+P_i), 'min' (P_j-min P), 'diff' (P_j-P_i), 'cmps' (P_i+P_j-Pmin_i-Pmin_j)", choices=("sum", "min", "diff", "cmps")),
         "gradient_correction": F("bool", True, "multiply the gradient by the corrective matrix (exact for linear fields)"),
-        "wall_pressure_in_gradient": F("str", "excluded", "pressure wall particles contribute to the fluid gradient: solved, zero, excluded, 'repulsive' (solved, pair term max(P_j - P_i, 0): walls push, never pull)", choices=("solved", "zero", "excluded", "repulsive")),
-        "surface_pressure": F("str", "zero", "Dirichlet value of the free-surface fluid particles: 'zero' (P = 0 on their centres, half a spacing below the surface of the volume they stand for), or 'hydrostatic' (rho g (l0/2) n_z, the hydrostatic pressure of that half spacing; n the outward surface normal)", choices=("zero", "hydrostatic")),
-        "laplacian_empty": F("str", "zero", "pressure Laplacian of a fluid particle whose support is cut by the free surface: 'ignore' the missing neighbours (sum over the particles there), or count the empty space as P = 0 ('zero': the diagonal gains n0 minus the weights of all neighbours, dummies included)", choices=("ignore", "zero")),
+        "wall_pressure_in_gradient": F("str", "excluded", "wall particles' pressure in the fluid gradient: solved, zero, excluded, or 'repulsive' (solved, pair term max(P_j - P_i, 0))", choices=("solved", "zero", "excluded", "repulsive")),
+        "surface_pressure": F("str", "zero", "Dirichlet pressure of free-surface fluid particles, Pa: 'zero', or 'hydrostatic' rho g (l0/2) n_z (n the outward surface normal)", choices=("zero", "hydrostatic")),
+        "laplacian_empty": F("str", "zero", "pressure Laplacian of a fluid particle whose support the free surface cuts: 'ignore' the empty space, or count it as P = 0 ('zero')", choices=("ignore", "zero")),
         "clamp_negative": F("bool", True, "set negative pressures to zero after the solve"),
         "compressibility": _num("float", 0.0, "alpha, Pa^-1: adds rho*alpha/dt^2 to the diagonal (0: incompressible)", lo=0.0, hi=1e-6),
         "collision": F("bool", True, "collision (anti-penetration) model for close fluid pairs"),
         "collision_stage": F("str", "final", "when the collision model acts: after the explicit part, after the pressure correction, or both", choices=("explicit", "final", "both")),
-        "collision_distance": _num("float", 0.8, "collision distance, in l0", lo=0.0, hi=1.0, lo_open=True),
+        "collision_distance": _num("float", 0.8, "Lee collision distance: approaching pairs closer than this exchange momentum, in l0 (collision_model 'lee')", lo=0.0, hi=1.0, lo_open=True),
         "restitution": _num("float", 0.2, "collision restitution coefficient (collision_model 'lee')", lo=0.0, hi=1.0),
-        "collision_model": F("str", "dpc", "collision model: 'lee' (Lee et al. 2011: approaching pairs closer than collision_distance exchange normal momentum with restitution), or 'dpc' (dynamic particle collision, Jandaghian et al. 2021: pairs closer than dpc_distance, approaching ones lose normal relative velocity, separating ones are pushed apart by a background pressure dpc_lambda |P_i + P_j| scaled by the kernel; acts at the final stage)", choices=("lee", "dpc")),
-        "dpc_lambda": _num("float", 0.1, "DPC background-pressure coefficient lambda (collision_model 'dpc'; the paper's 0.2 damps the 1-degree roll's response by 6 %, 0 lets the coarse dam break blow up at impact, 0.5 or more fails the dam break: docs/formulation.md)", lo=0.0, hi=1.0),
+        "collision_model": F("str", "dpc", "collision model: 'lee' (Lee et al. 2011, restitution) or 'dpc' (dynamic particle collision, Jandaghian et al. 2021; final stage)", choices=("lee", "dpc")),
+        "dpc_lambda": _num("float", 0.1, "DPC background-pressure coefficient lambda: the push on separating pairs, lambda |P_i + P_j| (collision_model 'dpc')", lo=0.0, hi=1.0),
         "dpc_p_min": _num("float", 0.0, "DPC smallest background pressure, Pa (collision_model 'dpc')", lo=0.0, hi=1e6),
-        "dpc_distance": _num("float", 0.95, "DPC reach, in l0: pairs closer than this interact, with the kernel weight of this radius (the paper's is 1: then still water's pairs just inside l0 keep it moving at 0.6 m/s; at 0.9 fluid particles pass through walls in the dam break and the 8-degree roll; docs/formulation.md; collision_model 'dpc')", lo=0.1, hi=1.0),
+        "dpc_distance": _num("float", 0.95, "DPC reach, in l0: pairs closer than this interact, with the kernel weight of this radius (collision_model 'dpc')", lo=0.1, hi=1.0),
         "shifting": _num("float", 0.002, "particle-shifting coefficient A: dr = -A l0^2 grad C each step (0 disables)", lo=0.0, hi=1.0),
         "shifting_max": _num("float", 0.1, "largest shift per step, in l0", lo=0.0, hi=1.0),
         "wall_layers": _num("int", 0, "solid layers solved in the pressure equation (0: as many as re_lap reaches)", lo=0, hi=10),
         "dummy_layers": _num("int", 0, "solid layers outside them, in number density only (0: as many as re_nd reaches)", lo=0, hi=10),
-        "neighbor_skin": _num("float", 0.3, "Verlet skin of the neighbour list beyond re_lap, in l0: the list is rebuilt only when a particle has moved half of it since the last build (0: rebuilt every step)", lo=0.0, hi=2.0),
-        "speed_max": _num("float", 0.0, "a step whose largest fluid speed exceeds this, m/s, is a reported failure (a run-away no other check sees); 0: 3 sqrt(2 g H) + the walls' largest speed, H the tank height", lo=0.0, hi=1e4),
+        "neighbor_skin": _num("float", 0.3, "Verlet skin of the neighbour list beyond re_lap, in l0: rebuilt when a particle has moved half of it (0: every step)", lo=0.0, hi=2.0),
+        "speed_max": _num("float", 0.0, "a step whose largest fluid speed exceeds this, m/s, is a reported failure (0: 3 sqrt(2 g H) + the walls' largest speed)", lo=0.0, hi=1e4),
         "cfl_max": _num("float", 0.5, "a step with max|u| dt / l0 above this is a reported failure", lo=0.0, hi=10.0, lo_open=True),
     },
     "probe": {
@@ -110,13 +110,13 @@ SECTIONS: dict[str, dict[str, F]] = {
         "particles": F("str", "fluid", "particles averaged: 'fluid' or 'fluid_wall' (fluid and wet wall particles)", choices=("fluid", "fluid_wall")),
     },
     "motion": {
-        "kind": F("str", "none", "prescribed tank motion: none, roll theta0 sin(omega t + phase) about motion.center, sway x0 sin(omega t + phase) along x, or roll_sway (their sum)", choices=("none", "roll", "sway", "roll_sway")),
+        "kind": F("str", "none", "prescribed tank motion: roll theta0 sin(omega t + phase) about motion.center, sway x0 sin(omega t + phase) along x, roll_sway both", choices=("none", "roll", "sway", "roll_sway")),
         "roll_amplitude": _num("float", 0.0, "roll amplitude theta0, degrees (positive roll lifts the wall at x = L)", lo=0.0, hi=45.0),
         "sway_amplitude": _num("float", 0.0, "sway amplitude x0, m", lo=0.0, hi=10.0),
         "frequency": _num("float", 0.0, "angular frequency omega of roll and sway, rad/s", lo=0.0, hi=1000.0),
         "roll_phase": _num("float", 0.0, "roll phase, degrees", lo=-360.0, hi=360.0),
         "sway_phase": _num("float", 0.0, "sway phase, degrees", lo=-360.0, hi=360.0),
-        "center": F("vec", None, "roll centre, tank frame, m ([x, z] in 2-D, [x, y, z] in 3-D; a 2-D value is placed at mid-width in 3-D); default: the tank's geometric centre", length=(2, 3), optional=True),
+        "center": F("vec", None, "roll centre, tank frame, m ([x, z] or [x, y, z]; a 2-D value sits at mid-width in 3-D); unset: the tank's centre", length=(2, 3), optional=True),
         "ramp_time": _num("float", 0.0, "smooth (cosine) ramp of the amplitude from 0 over this time, s (0: impulsive start)", lo=0.0, hi=1e4),
         "duration": _num("float", 0.0, "motion stops at this time, s, ramped down over ramp_time (0: never; then free oscillation)", lo=0.0, hi=1e4),
     },
@@ -125,23 +125,23 @@ SECTIONS: dict[str, dict[str, F]] = {
         "output_interval": _num("float", 0.005, "series row interval, s: each row is the mean of the per-step values over it (box filter)", lo=0.0, hi=100.0, lo_open=True),
         "settle_time": _num("float", 0.0, "relaxed start: damped steps before t = 0 (not in the series), s", lo=0.0, hi=100.0),
         "settle_damping": _num("float", 0.02, "fraction of fluid velocity removed per settle step", lo=0.0, hi=1.0),
-        "chunk_steps": _num("int", 0, "steps per compiled chunk between host checks (0: one output interval, at least 50 steps)", lo=0, hi=100000),
+        "chunk_steps": _num("int", 0, "steps per compiled chunk between host checks (0: about 100, a whole number of output intervals)", lo=0, hi=100000),
         "progress": F("bool", True, "progress bar on stderr"),
         "peak_after": _num("float", 0.0, "reported peaks (summary.json) are over t >= this, s (e.g. to leave out an impulsive start)", lo=0.0, hi=1e4),
-        "snapshot_times": F("list", (), "times, s, of particle snapshots (ParaView .vtp files indexed by snapshots.pvd); each is taken at the nearest output-interval boundary"),
+        "snapshot_times": F("list", (), "times of particle snapshots (ParaView .vtp, indexed by snapshots.pvd), s, each at the nearest output-interval boundary"),
         "snapshot_interval": _num("float", 0.0, "a snapshot every this many seconds as well, s (0: none)", lo=0.0, hi=1e4),
-        "checkpoint_every": _num("float", 0.0, "simulated time between checkpoints (DIR/checkpoints, for --resume), s, taken at the first chunk boundary past each multiple (0: every 100 output intervals); one is also taken at the end", lo=0.0, hi=1e4),
-        "checkpoint_wall": _num("float", 0.0, "also a checkpoint at the first chunk boundary after this much wall time since the last one, s (0: off)", lo=0.0, hi=1e6),
+        "checkpoint_every": _num("float", 0.0, "simulated time between checkpoints for --resume, s, at the next chunk boundary (0: every 100 output intervals); one at the end", lo=0.0, hi=1e4),
+        "checkpoint_wall": _num("float", 0.0, "also a checkpoint at the next chunk boundary after this much wall time since the last, s (0: off)", lo=0.0, hi=1e6),
         "checkpoint_keep": _num("int", 3, "checkpoints kept (older ones are deleted; 0: no checkpoints, so no --resume)", lo=0, hi=1000),
-        "seed": _num("int", 0, "microscopic realisation: a seed > 0 moves every fluid particle of the initial lattice by a seeded uniform jitter of run.jitter l0 per coordinate before the relaxed start (the same seed reproduces a run bitwise; another seed is another realisation of the same design); 0: the unperturbed lattice", lo=0, hi=16777215),
+        "seed": _num("int", 0, "realisation: a seed > 0 jitters the initial fluid lattice by run.jitter l0 per coordinate, reproducibly; 0: the plain lattice", lo=0, hi=16777215),
         "jitter": _num("float", 1e-3, "amplitude of the seeded lattice jitter (run.seed > 0), in l0", lo=0.0, hi=0.1),
-        "memory_limit": _num("float", 0.0, "memory the run may use, GB: a run whose estimated working set is larger is refused before compiling (0: the device's free memory, or the host's available memory on CPU)", lo=0.0, hi=1e6),
+        "memory_limit": _num("float", 0.0, "memory the run may use, GB: a larger estimated working set is refused before compiling (0: the free device or host memory)", lo=0.0, hi=1e6),
     },
 }
 
 TABLES: dict[str, dict[str, F]] = {
     "blocks": {
-        "lower": F("vec", None, "lower corner of a fluid box, tank frame, m ([x, z] in 2-D, [x, y, z] in 3-D; in 3-D a 2-D box spans the whole width)", length=(2, 3)),
+        "lower": F("vec", None, "lower corner of a fluid box, tank frame, m ([x, z] or [x, y, z]; in 3-D a 2-D box spans the whole width)", length=(2, 3)),
         "upper": F("vec", None, "upper corner of the box, m; the box is filled on the l0 lattice", length=(2, 3)),
     },
     "baffles": {
@@ -152,7 +152,7 @@ TABLES: dict[str, dict[str, F]] = {
     },
     "probes": {
         "name": F("str", None, "column name in series.csv"),
-        "position": F("vec", None, "point on a wall face, tank frame, m ([x, z] in 2-D, [x, y, z] in 3-D; in 3-D a 2-D point is placed at mid-width)", length=(2, 3)),
+        "position": F("vec", None, "point on a wall face, tank frame, m ([x, z] or [x, y, z]; in 3-D a 2-D point sits at mid-width)", length=(2, 3)),
     },
     "gauges": {
         "name": F("str", None, "column name in series.csv (water level, m)"),
@@ -173,7 +173,20 @@ Tank = _dc("Tank", SECTIONS["tank"])
 Fluid = _dc("Fluid", SECTIONS["fluid"])
 Solver = _dc("Solver", SECTIONS["solver"])
 ProbeOptions = _dc("ProbeOptions", SECTIONS["probe"])
-Motion = _dc("Motion", SECTIONS["motion"])
+class Motion(_dc("Motion", SECTIONS["motion"])):
+    """The [motion] section, with the amplitudes in effect for its kind."""
+
+    @property
+    def roll(self) -> float:
+        """The roll amplitude in effect, rad: motion.roll_amplitude for 'roll' and 'roll_sway', else 0."""
+        return math.radians(self.roll_amplitude) if self.kind in ("roll", "roll_sway") else 0.0
+
+    @property
+    def sway(self) -> float:
+        """The sway amplitude in effect, m: motion.sway_amplitude for 'sway' and 'roll_sway', else 0."""
+        return self.sway_amplitude if self.kind in ("sway", "roll_sway") else 0.0
+
+
 Run = _dc("Run", SECTIONS["run"])
 Block = _dc("Block", TABLES["blocks"])
 Baffle = _dc("Baffle", TABLES["baffles"])
@@ -426,8 +439,7 @@ def _wall_speed(c: Config) -> float:
     m = c.motion
     if m.kind == "none":
         return 0.0
-    roll = math.radians(m.roll_amplitude) if m.kind in ("roll", "roll_sway") else 0.0
-    sway = m.sway_amplitude if m.kind in ("sway", "roll_sway") else 0.0
+    roll, sway = m.roll, m.sway
     cx, cz = motion_center(c)[0], motion_center(c)[-1]
     t = c.tank
     radius = max(math.hypot(x - cx, z - cz) for x in (0.0, t.length) for z in (0.0, t.height))

@@ -2,7 +2,7 @@
 one run stops meaning anything (the particle dynamics are chaotic: a tangent grows about
 55 s^-1, ``experiments/gradient_horizon.py``).
 
-Each estimator returns, per design point h (a value of one traced key), a dict with ``value``
+Each estimator returns, per design point h (a value of one traced key), an :class:`Estimate` with ``value``
 (the objective's estimate), ``grad`` (d value / d h), ``stderr`` (of grad; None where one
 realisation gives no spread), ``dof`` (its degrees of freedom: a 95 % interval is
 grad +- t_{0.975, dof} stderr, Student's t, since a few pairs or seeds estimate it),
@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -135,102 +136,144 @@ def differentiated_time(cfg: Config, estimator: str, window_s: float | None) -> 
     return cfg.run.settle_time + cfg.run.end_time
 
 
-def estimate(cfg: Config, key: str, objective: str, at, estimator: str = "exact", *, sigma: float | None = None,
-             pairs: int = DEFAULT_PAIRS, seeds=None, window_s: float = DEFAULT_WINDOW_S, window=None,
-             temperature: float = objectives.DEFAULT_TEMPERATURE, mode: str = "forward", devices=None,
-             progress: bool = False) -> list[dict]:
-    """The estimator's value and gradient of ``objective`` with respect to traced ``key`` at each
-    design point of ``at`` (M,), all points' members in one batched run.  sigma: the smoothing
-    width (default a tenth of the key's value at the config, at least 1e-3); pairs, seeds (default:
-    smoothed 1..pairs, one per pair; exact and windowed [config's run.seed]); window_s: the
-    windowed estimator's window, s."""
-    from . import gradients  # JAX from here on
+class Estimate(NamedTuple):
+    """One design point's estimate: at (the key's value), estimator; value (the objective's
+    estimate), grad (d value / d h) and stderr (its standard error; None where one realisation
+    gives no spread), z = grad / stderr (None without a stderr), dof (a 95 % interval is grad +-
+    t_{0.975, dof} stderr), value_stderr; status ('ok', 'unstable', 'diverged') and message;
+    members (member-runs), cost_forward_runs (forward-run equivalents), warnings; options (sigma,
+    pairs, seeds, mode, window_s as used); samples (the per-member values and gradients); stderr_note (why no stderr, if so);
+    wall_s (this point's share of the wall time)."""
 
+    at: float
+    estimator: str
+    value: float | None
+    grad: float | None
+    stderr: float | None
+    z: float | None
+    dof: int | None
+    value_stderr: float | None
+    status: str
+    message: str
+    members: int
+    cost_forward_runs: float
+    warnings: list
+    options: dict
+    samples: dict | None = None
+    stderr_note: str = ""
+    wall_s: float = 0.0
+
+    def as_dict(self) -> dict:
+        """JSON-able: the fields, with the options spread out at the top level."""
+        d = self._asdict()
+        d.update(d.pop("options"))
+        return d
+
+
+def _estimate(at, estimator, options, members, cost_, warnings, *, status, message="", value=None, grad=None, stderr=None,
+              dof=None, value_stderr=None, samples=None, note="") -> Estimate:
+    z = grad / stderr if (grad is not None and stderr) else None
+    return Estimate(float(at), estimator, value, grad, stderr, z, dof, value_stderr, status, message, members, cost_,
+                    list(warnings), options, samples, note)
+
+
+def estimate(problem, key: str, obj, at, estimator: str = "exact", *, sigma: float | None = None,
+             pairs: int = DEFAULT_PAIRS, seeds=None, window_s: float = DEFAULT_WINDOW_S, mode: str = "forward",
+             devices=None, progress: bool = False) -> tuple[list[Estimate], object]:
+    """The estimator's value and gradient of objective ``obj`` (a parsed
+    :class:`mpsjax.objectives.Objective`) with respect to traced ``key`` at each design point of
+    ``at`` (M,), all points' members in one batched run of ``problem`` (a
+    :class:`mpsjax.problem.Problem`).  sigma: the smoothing width (default a tenth of the key's
+    largest value, at least 1e-3); pairs, seeds (default: smoothed 1..pairs, one per pair; exact
+    and windowed [config's run.seed]); window_s: the windowed estimator's window, s.  Returns
+    (one :class:`Estimate` per point, the Problem as regrown)."""
     at = np.atleast_1d(np.asarray(at, float))
     check_options(estimator, sigma=sigma, pairs=pairs, window_s=window_s, seeds=seeds, mode=mode)
-    obj = objectives.parse(cfg, objective)
-    objectives.window_of(cfg, window, obj)
     wall0 = time.perf_counter()
-    horizon = differentiated_time(cfg, estimator, window_s)
-    warnings = horizon_warnings(cfg, estimator, window_s)
     if estimator == "smoothed":
-        sigma = sigma if sigma is not None else max(1e-3, 0.1 * float(np.abs(at).max()))
-        eps = stratified_normals(pairs)
-        sd = list(seeds) if seeds is not None else list(range(1, pairs + 1))
-        rows = [[h + s * sigma * e, seed] for h in at for e, seed in zip(eps, sd) for s in (1.0, -1.0)]
-        rows = np.array(rows)
-        try:
-            member_configs(cfg, key, rows[:, 0])
-        except ConfigError as e:
-            raise ConfigError("--sigma", sigma, f"takes a member outside {key}'s valid range ({e})") from None
-        params_b, _ = gradients.member_params(cfg, [key, "run.seed"], rows)
-        run = gradients.design_run(cfg, params_b, devices=devices, progress=progress, desc="smoothed estimator")
-        J = np.array([float(objectives.evaluate(obj, cfg, run.steps["probes"][i], run.steps["wall_force"][i], window,
-                                                temperature)) for i in range(len(rows))])
-        status = np.array(run.status).reshape(len(at), pairs, 2)
-        J = J.reshape(len(at), pairs, 2)
-        out = []
-        for j, h in enumerate(at):
-            ok = (status[j] == "ok").all(axis=1)
-            res = {"at": float(h), "estimator": estimator, "sigma": sigma, "pairs": pairs, "seeds": sd,
-                   "members": 2 * pairs, "cost_forward_runs": cost(estimator, 2 * pairs), "warnings": list(warnings)}
-            if ok.sum() < 2:
-                res.update(value=None, grad=None, stderr=None, value_stderr=None, status="unstable",
-                           message=f"{int((~ok).sum())} of {pairs} pairs had an unstable member")
-            else:
-                g, se = smoothed_slope(eps[ok], sigma, J[j, ok, 0], J[j, ok, 1])
-                v, vse = _mean_se(J[j, ok].mean(axis=1))
-                res.update(value=v, grad=g, stderr=se, value_stderr=vse, dof=int(ok.sum()) - 1, status="ok",
-                           message="" if ok.all() else f"{int((~ok).sum())} pair(s) left out: a member was unstable")
-                res["samples"] = {"plus": J[j, :, 0].tolist(), "minus": J[j, :, 1].tolist(), "eps": eps.tolist()}
-            out.append(res)
-        wall = time.perf_counter() - wall0
-        for r in out:
-            r["wall_s"] = wall / len(out)
-        return out
+        out, problem = _smoothed(problem, key, obj, at, sigma, pairs, seeds, devices, progress)
+    else:
+        out, problem = _seeded(problem, key, obj, at, estimator, seeds, window_s, mode, devices, progress)
+    wall = time.perf_counter() - wall0
+    return [r._replace(wall_s=wall / len(out)) for r in out], problem
 
+
+def _smoothed(problem, key, obj, at, sigma, pairs, seeds, devices, progress):
+    """The smoothed estimator at each point of at: antithetic pairs in one batched run."""
+    from . import gradients  # JAX from here on
+    from .design import Design
+
+    cfg = problem.cfg
+    warnings = horizon_warnings(cfg, "smoothed")
+    sigma = sigma if sigma is not None else max(1e-3, 0.1 * float(np.abs(at).max()))
+    eps = stratified_normals(pairs)
+    sd = list(seeds) if seeds is not None else list(range(1, pairs + 1))
+    rows = np.array([[h + s * sigma * e, seed] for h in at for e, seed in zip(eps, sd) for s in (1.0, -1.0)])
+    try:
+        member_configs(cfg, key, rows[:, 0])
+    except ConfigError as e:
+        raise ConfigError("--sigma", sigma, f"takes a member outside {key}'s valid range ({e})") from None
+    params_b, _ = Design.of(cfg, [key, "run.seed"]).params(problem.params, rows)
+    run = gradients.design_run(problem, params_b, devices=devices, progress=progress, desc="smoothed estimator")
+    J = np.array([float(objectives.evaluate(obj, cfg, run.steps["probes"][i], run.steps["wall_force"][i]))
+                  for i in range(len(rows))]).reshape(len(at), pairs, 2)
+    status = np.array(run.status).reshape(len(at), pairs, 2)
+    opts = {"sigma": sigma, "pairs": pairs, "seeds": sd}
+    out = []
+    for j, h in enumerate(at):
+        ok = (status[j] == "ok").all(axis=1)
+        args = (h, "smoothed", opts, 2 * pairs, cost("smoothed", 2 * pairs), warnings)
+        if ok.sum() < 2:
+            out.append(_estimate(*args, status="unstable", message=f"{int((~ok).sum())} of {pairs} pairs had an unstable member"))
+            continue
+        g, se = smoothed_slope(eps[ok], sigma, J[j, ok, 0], J[j, ok, 1])
+        v, vse = _mean_se(J[j, ok].mean(axis=1))
+        out.append(_estimate(*args, status="ok", value=v, grad=g, stderr=se, value_stderr=vse, dof=int(ok.sum()) - 1,
+                             message="" if ok.all() else f"{int((~ok).sum())} pair(s) left out: a member was unstable",
+                             samples={"plus": J[j, :, 0].tolist(), "minus": J[j, :, 1].tolist(), "eps": eps.tolist()}))
+    return out, problem._replace(static=run.static)
+
+
+def _seeded(problem, key, obj, at, estimator, seeds, window_s, mode, devices, progress):
+    """The exact or windowed estimator at each point of at: the mean over seeds of forward (or
+    reverse) mode gradients, every member in one batched run."""
+    from . import gradients  # JAX from here on
+    from .design import Design
+
+    cfg = problem.cfg
     sd = list(seeds) if seeds is not None else [int(cfg.run.seed)]
     rows = np.array([[h, s] for h in at for s in sd])
     if mode == "reverse":
-        res = gradients.reverse(cfg, [key, "run.seed"], objective, rows, window=window, temperature=temperature)
+        res, problem = gradients.reverse(problem, Design.of(cfg, [key, "run.seed"]), obj, rows)
     else:
         restart = 0
         if estimator == "windowed":
             restart = int(round(window_s / cfg.solver.dt))
             if restart < 1:
                 raise ConfigError("--window-s", window_s, f"must be at least one step (solver.dt = {cfg.solver.dt:g} s)")
-        res = gradients.forward(cfg, [key], objective, rows[:, :1], window=window, temperature=temperature,
-                                devices=devices, progress=progress, seeds=rows[:, 1], tangent_restart=restart)
+        res, problem = gradients.forward(problem, Design.of(cfg, [key]), obj, rows[:, :1], devices=devices,
+                                         progress=progress, seeds=rows[:, 1], tangent_restart=restart)
+    opts = {"seeds": sd, "mode": mode, **({"window_s": window_s} if estimator == "windowed" else {})}
+    warnings, horizon, n = horizon_warnings(cfg, estimator, window_s), differentiated_time(cfg, estimator, window_s), len(sd)
     out = []
-    n = len(sd)
     for j, h in enumerate(at):
         rs = res[j * n: (j + 1) * n]
-        ok = [r for r in rs if r["status"] == "ok"]
-        r = {"at": float(h), "estimator": estimator, "seeds": sd, "members": n, "mode": mode,
-             "cost_forward_runs": cost(estimator, n, mode), "warnings": list(warnings)}
-        if estimator == "windowed":
-            r["window_s"] = window_s
-        finite = [x for x in ok if math.isfinite(x["grad"][0])]
-        if not ok:
-            r.update(value=None, grad=None, stderr=None, value_stderr=None, status="unstable", message=rs[0]["message"])
-        elif len(finite) < len(ok):  # the runs finished; their tangent left the floating-point range
-            v, vse = _mean_se([x["value"] for x in ok])
-            r.update(value=v, grad=None, stderr=None, value_stderr=vse, status="diverged",
-                     message=f"the tangent overflowed ({cfg.solver.precision}) in {len(ok) - len(finite)} of {len(ok)} "
-                             f"realisation(s): the derivative grew past the floating-point range over "
-                             f"{horizon:g} s of differentiated time (chaotic growth); no gradient is reported")
-            r["samples"] = {"grad": [x["grad"][0] if math.isfinite(x["grad"][0]) else None for x in rs],
-                            "value": [x["value"] for x in rs]}
+        args = (h, estimator, opts, n, cost(estimator, n, mode), warnings)
+        finished = [r for r in rs if r.status in ("ok", "diverged")]
+        ok = [r for r in rs if r.status == "ok"]
+        samples = {"grad": [r.grad[0] if r.grad is not None else None for r in rs], "value": [r.value for r in rs]}
+        if not finished:
+            out.append(_estimate(*args, status="unstable", message=rs[0].message))
+        elif len(ok) < len(finished):  # the runs finished; their tangent left the floating-point range
+            v, vse = _mean_se([r.value for r in finished])
+            out.append(_estimate(*args, status="diverged", value=v, value_stderr=vse, samples=samples,
+                                 message=f"the tangent overflowed ({cfg.solver.precision}) in {len(finished) - len(ok)} of "
+                                         f"{len(finished)} realisation(s): the derivative grew past the floating-point range "
+                                         f"over {horizon:g} s of differentiated time (chaotic growth); no gradient is reported"))
         else:
-            g, se = _mean_se([x["grad"][0] for x in ok])
-            v, vse = _mean_se([x["value"] for x in ok])
-            r.update(value=v, grad=g, stderr=se, value_stderr=vse, dof=len(ok) - 1, status="ok",
-                     message="" if len(ok) == n else f"{n - len(ok)} seed(s) left out: unstable")
-            if se is None:
-                r["stderr_note"] = "one realisation: give two or more --seeds for a standard error"
-            r["samples"] = {"grad": [x["grad"][0] for x in rs], "value": [x["value"] for x in rs]}
-        out.append(r)
-    wall = time.perf_counter() - wall0
-    for r in out:
-        r["wall_s"] = wall / len(out)
-    return out
+            g, se = _mean_se([r.grad[0] for r in ok])
+            v, vse = _mean_se([r.value for r in ok])
+            out.append(_estimate(*args, status="ok", value=v, grad=g, stderr=se, value_stderr=vse, dof=len(ok) - 1,
+                                 samples=samples, message="" if len(ok) == n else f"{n - len(ok)} seed(s) left out: unstable",
+                                 note="" if se is not None else "one realisation: give two or more --seeds for a standard error"))
+    return out, problem

@@ -14,7 +14,7 @@ Typical host loop::
     build_jit = jax.jit(build, static_argnums=0)
     nl = build_jit(spec, x, active)
     if nl.overflow:                   # host check, e.g. once per step or chunk
-        spec = grow(spec, nl)
+        spec = grow(spec, demand_of(nl))
         nl = build_jit(spec, x, active)
 
 Units: positions, cutoff, lo, hi and cell_size are in metres.
@@ -30,7 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["NeighborSpec", "NeighborList", "allocate", "build", "compact", "grow", "short", "stale", "update"]
+__all__ = ["Demand", "NeighborSpec", "NeighborList", "allocate", "build", "compact", "demand_of", "grow", "overflows", "short",
+           "stale", "update"]
 
 # Cells are made this much larger than the cutoff so that float rounding in
 # ``floor((x - lo) / cell_size)`` cannot separate a true neighbour pair by
@@ -98,12 +99,12 @@ class NeighborList(NamedTuple):
         count: ``(N,)`` int32 true number of neighbours found; may exceed
             ``K`` on overflow (then only the first ``K`` are stored).
         max_cell: ``()`` int32 largest cell occupancy seen.
-        overflow: ``()`` bool, true when a section or a cell is too small (a count above its
-            capacity, ``max_cell > cell_capacity``); the list is then incomplete.
+        overflow: ``()`` bool, :func:`overflows` of the build's :class:`Demand`: a section or a
+            cell is too small; the list is then incomplete.
         ref: ``(N, D)`` the positions [m] it was built at (for the skin test of
-            :func:`stale`); None in lists made on the host only to size buffers (:func:`grow`).
+            :func:`stale`).
         near: ``(N,)`` int32 true number of neighbours closer than ``short_cutoff + skin``
-            (0 without a short list); None in host lists.
+            (0 without a short list).
     """
 
     idx: jax.Array
@@ -229,33 +230,62 @@ def _host_counts(spec: NeighborSpec, x: np.ndarray, cutoffs: tuple, chunk: int =
     return cap, counts
 
 
-def grow(spec: NeighborSpec, nl: NeighborList, factor=1.5, short_max=None, far_max=None, lap_max=None) -> NeighborSpec:
-    """Return a spec with larger buffers after an overflow (host).
+class Demand(NamedTuple):
+    """What the particles asked of the neighbour buffers (int, any leading axes: steps, members;
+    :func:`overflows` and :func:`grow` take the maxima over all of them).
 
-    Only ``nl.count`` and ``nl.max_cell`` are read (``idx`` / ``overflow`` may
-    be ``None``, e.g. a list rebuilt from per-step maxima); they, ``short_max`` and ``far_max``
-    may carry any leading batch axes (vmapped builds, scanned steps): maxima are taken over
-    everything.  Without a short list overflow is ``max(count) > capacity`` or
-    ``max(max_cell) > cell_capacity``; with one, ``short_max`` (the largest count of the short
-    section, ``nl.near``) above ``short_capacity`` or ``far_max`` (the largest ``count - near``;
-    ``max(count)`` when not given) above ``capacity - short_capacity``.  Without overflow the
+    neighbors: the largest neighbour count; cell: the largest cell occupancy; short: the largest
+    count of the short section (``NeighborList.near``; 0 without a short list); far: the largest
+    count outside it (``count - near``); lap: the most nonzero off-diagonal entries in a row of
+    the pressure matrix (0 where the matrix is not compacted)."""
+
+    neighbors: jax.Array
+    cell: jax.Array
+    short: jax.Array
+    far: jax.Array
+    lap: jax.Array
+
+
+def demand_of(nl: NeighborList, lap=0) -> Demand:
+    """The :class:`Demand` of one list (device or host arrays), with the pressure matrix's ``lap``."""
+    near = nl.near if nl.near is not None else jnp.zeros_like(nl.count)
+    return Demand(jnp.max(nl.count), nl.max_cell, jnp.max(near), jnp.max(nl.count - near), jnp.asarray(lap, jnp.int32))
+
+
+def overflows(spec: NeighborSpec, d: Demand):
+    """Whether demand ``d`` exceeds a buffer of ``spec``: the one test of an overflow (a list
+    built under it is incomplete; jax-md's ``did_buffer_overflow``).  Elementwise over ``d``'s
+    axes (jnp or numpy arrays)."""
+    if spec.short_capacity:
+        over = (d.short > spec.short_capacity) | (d.far > spec.capacity - spec.short_capacity)
+    else:
+        over = d.neighbors > spec.capacity
+    over = over | (d.cell > spec.cell_capacity)
+    if spec.lap_capacity:
+        over = over | (d.lap > spec.lap_capacity)
+    return over
+
+
+def grow(spec: NeighborSpec, d: Demand, factor=1.5) -> NeighborSpec:
+    """Return a spec with larger buffers after an overflow (host): where an overflow is handled.
+
+    ``d`` may carry any leading axes (scanned steps, members; entries of members that are not to
+    count set to 0): maxima are taken over everything.  Without overflow (:func:`overflows`) the
     spec is returned unchanged.  Otherwise each overflowing size becomes ``factor`` times the
-    largest seen (``cell_capacity`` from ``max_cell``); when cells overflowed the counts are
-    underestimates, so they are additionally scaled by ``max_cell / cell_capacity`` (capped at
+    largest seen (``cell_capacity`` from ``d.cell``); when cells overflowed the counts are
+    underestimates, so they are additionally scaled by ``d.cell / cell_capacity`` (capped at
     ``3**dim * cell_capacity``, the number of candidates, beyond which capacity is useless).
-    Capacities never shrink.  One call is usually enough; callers should still rebuild and
-    repeat while ``overflow`` is set.  ``lap_max``: the largest count of neighbours closer than
-    ``cutoff - skin`` seen; ``lap_capacity`` grows the same way when it is exceeded.
+    Capacities never shrink.  One call is usually enough; callers still rebuild and repeat while
+    the demand overflows.  ``lap_capacity`` grows the same way when ``d.lap`` exceeds it.
     """
     mx = lambda a: int(np.max(np.asarray(a), initial=0))  # noqa: E731
-    if spec.lap_capacity and lap_max is not None and mx(lap_max) > spec.lap_capacity:
-        spec = spec._replace(lap_capacity=_sized(mx(lap_max), factor, 1))
-    max_count, max_cell = mx(nl.count), mx(nl.max_cell)
+    if spec.lap_capacity and mx(d.lap) > spec.lap_capacity:
+        spec = spec._replace(lap_capacity=_sized(mx(d.lap), factor, 1))
+    max_count, max_cell = mx(d.neighbors), mx(d.cell)
     cell_over = max_cell > spec.cell_capacity
     if spec.short_capacity:
         ks, kf = spec.short_capacity, spec.capacity - spec.short_capacity
-        sections = [(mx(short_max) if short_max is not None else 0, ks),
-                    (mx(far_max) if far_max is not None else max_count, kf)]
+        sections = [(mx(d.short), ks), (mx(d.far), kf)]
     else:
         sections = [(max_count, spec.capacity)]
     if not cell_over and all(c <= k for c, k in sections):
@@ -301,6 +331,76 @@ def _linear(spec: NeighborSpec, coords: jax.Array) -> jax.Array:
     return coords @ jnp.asarray(strides(spec.n_cells), dtype=jnp.int32)
 
 
+def _cell_table(spec: NeighborSpec, positions, active):
+    """The particles sorted into cells: table (n_cells + 1, cap) int32 particle ids per cell,
+    padded with the sentinel N (the extra last row: an always-empty cell for neighbour cells
+    outside the grid); coords (N, D) each particle's cell; order (N,) particle ids by cell
+    (inactive ones, cell id n_cells, last); src (n_cells, cap) their positions in that order;
+    max_cell () the largest occupancy."""
+    n = positions.shape[0]
+    n_total = math.prod(spec.n_cells)
+    cap = spec.cell_capacity
+    coords = cell_coords(spec, positions)  # (N, D)
+    cid = jnp.where(active, _linear(spec, coords), n_total).astype(jnp.int32)
+    order = jnp.argsort(cid).astype(jnp.int32)  # (N,) particle ids by cell
+    sorted_cid = cid[order]
+    cells = jnp.arange(n_total, dtype=jnp.int32)
+    start = jnp.searchsorted(sorted_cid, cells, side="left").astype(jnp.int32)
+    stop = jnp.searchsorted(sorted_cid, cells, side="right").astype(jnp.int32)
+    occupancy = stop - start  # (n_total,)
+    max_cell = jnp.max(occupancy, initial=0).astype(jnp.int32)
+    slot = jnp.arange(cap, dtype=jnp.int32)
+    src = jnp.minimum(start[:, None] + slot, n - 1)
+    filled = slot < occupancy[:, None]
+    table = jnp.where(filled, order[src], jnp.int32(n))  # (n_total, cap)
+    table = jnp.concatenate([table, jnp.full((1, cap), jnp.int32(n), jnp.int32)])
+    return table, coords, order, src, max_cell
+
+
+def _candidates(spec: NeighborSpec, positions, table, coords, order, src):
+    """Candidates from the 3**D surrounding cells (not wrapped), gathered as whole cell rows:
+    cand (N, M) int32 ids, M = 3**D cap, and r2 (N, M) their squared distances, m^2, summed one
+    axis at a time (structure-of-arrays: several times faster on CPU than reducing a trailing D)."""
+    n, dim = positions.shape
+    cap = spec.cell_capacity
+    n_total = math.prod(spec.n_cells)
+    sorted_pos = positions[order]
+    offsets = jnp.asarray(list(itertools.product((-1, 0, 1), repeat=dim)), jnp.int32)
+    ncoords = coords[:, None, :] + offsets  # (N, 3**D, D)
+    inside = jnp.all((ncoords >= 0) & (ncoords < jnp.asarray(spec.n_cells, jnp.int32)), -1)
+    ncid = jnp.where(inside, _linear(spec, ncoords), n_total)  # (N, 3**D)
+    cand = table[ncid].reshape(n, -1)  # (N, M)
+    r2 = jnp.zeros(cand.shape, positions.dtype)
+    for d in range(dim):
+        coord = jnp.concatenate([sorted_pos[src, d], jnp.zeros((1, cap), positions.dtype)])
+        diff = coord[ncid].reshape(n, -1) - positions[:, d, None]
+        r2 = r2 + diff * diff  # (N, M) [m^2]
+    return cand, r2
+
+
+def _pack(spec: NeighborSpec, cand, r2, mask, count):
+    """(idx (N, K), near (N,)): the valid candidates (mask (N, M)) compacted into the first K
+    slots of each row or, with a short list, the near ones (closer than short_cutoff + skin)
+    into the first Ks and the others into the rest; entries past a capacity are dropped
+    (cumsum + dropping scatter: on CPU several times faster than a stable argsort / top_k)."""
+    n = cand.shape[0]
+    k, ks = spec.capacity, spec.short_capacity
+    sentinel = jnp.int32(n)
+    if not ks:
+        (idx,) = compact((cand,), mask, k, (sentinel,))
+        return idx, jnp.zeros_like(count)
+    rs = spec.short_cutoff + spec.skin
+    near_mask = mask & (r2 < rs * rs)
+    near = jnp.sum(near_mask, axis=1, dtype=jnp.int32)
+    far_mask = mask & ~near_mask
+    pn = jnp.cumsum(near_mask, axis=1, dtype=jnp.int32) - 1
+    pf = ks + jnp.cumsum(far_mask, axis=1, dtype=jnp.int32) - 1
+    pos = jnp.where(near_mask & (pn < ks), pn, jnp.where(far_mask & (pf < k), pf, k))
+    rows = jnp.arange(n, dtype=jnp.int32)[:, None]
+    idx = jnp.full((n, k), sentinel, jnp.int32).at[rows, pos].set(cand, mode="drop")
+    return idx, near
+
+
 def build(spec: NeighborSpec, positions, active) -> NeighborList:
     """Build the neighbour list (jit-able with ``spec`` static, vmap-able).
 
@@ -322,80 +422,21 @@ def build(spec: NeighborSpec, positions, active) -> NeighborList:
     n, dim = positions.shape
     if dim != spec.dim:
         raise ValueError(f"positions have dim {dim}, spec has dim {spec.dim}")
-    n_total = math.prod(spec.n_cells)
-    cap = spec.cell_capacity
-    k = spec.capacity
     sentinel = jnp.int32(n)
     if n == 0:
-        return NeighborList(idx=jnp.zeros((0, k), jnp.int32),
+        return NeighborList(idx=jnp.zeros((0, spec.capacity), jnp.int32),
                             count=jnp.zeros((0,), jnp.int32),
                             max_cell=jnp.int32(0), overflow=jnp.bool_(False), ref=positions,
                             near=jnp.zeros((0,), jnp.int32))
 
-    # 1. Sort particles by cell id (inactive ones, id n_total, go to the end).
-    coords = cell_coords(spec, positions)  # (N, D)
-    cid = jnp.where(active, _linear(spec, coords), n_total).astype(jnp.int32)
-    order = jnp.argsort(cid).astype(jnp.int32)  # (N,) particle ids by cell
-    sorted_cid = cid[order]
-
-    # 2. Start and occupancy of every cell in the sorted order.
-    cells = jnp.arange(n_total, dtype=jnp.int32)
-    start = jnp.searchsorted(sorted_cid, cells, side="left").astype(jnp.int32)
-    stop = jnp.searchsorted(sorted_cid, cells, side="right").astype(jnp.int32)
-    occupancy = stop - start  # (n_total,)
-    max_cell = jnp.max(occupancy, initial=0).astype(jnp.int32)
-
-    # 3. (n_total + 1, cap) tables of particle ids (padded with the sentinel)
-    #    and, per axis, of their coordinates; the extra last row is an
-    #    always-empty cell used for neighbour cells outside the grid.
-    slot = jnp.arange(cap, dtype=jnp.int32)
-    src = jnp.minimum(start[:, None] + slot, n - 1)
-    filled = slot < occupancy[:, None]
-    table = jnp.where(filled, order[src], sentinel)  # (n_total, cap)
-    table = jnp.concatenate([table, jnp.full((1, cap), sentinel, jnp.int32)])
-    sorted_pos = positions[order]
-
-    # 4. Candidates from the 3**dim surrounding cells (not wrapped), gathered
-    #    as whole cell rows.
-    offsets = jnp.asarray(list(itertools.product((-1, 0, 1), repeat=dim)), jnp.int32)
-    ncoords = coords[:, None, :] + offsets  # (N, 3**D, D)
-    inside = jnp.all((ncoords >= 0) & (ncoords < jnp.asarray(spec.n_cells, jnp.int32)), -1)
-    ncid = jnp.where(inside, _linear(spec, ncoords), n_total)  # (N, 3**D)
-    cand = table[ncid].reshape(n, -1)  # (N, M), M = 3**D * cap
-
-    # 5. Squared distances, one axis at a time (structure-of-arrays layout is
-    #    several times faster on CPU than reducing over a trailing D axis).
-    r2 = jnp.zeros(cand.shape, positions.dtype)
-    for d in range(dim):
-        coord = jnp.concatenate([sorted_pos[src, d], jnp.zeros((1, cap), positions.dtype)])
-        diff = coord[ncid].reshape(n, -1) - positions[:, d, None]
-        r2 = r2 + diff * diff  # (N, M) [m^2]
+    table, coords, order, src, max_cell = _cell_table(spec, positions, active)
+    cand, r2 = _candidates(spec, positions, table, coords, order, src)
     self_idx = jnp.arange(n, dtype=jnp.int32)[:, None]
     mask = ((cand != sentinel) & (cand != self_idx) & active[:, None]
             & (r2 < spec.cutoff * spec.cutoff))
     count = jnp.sum(mask, axis=1, dtype=jnp.int32)
-
-    # 6. Compact valid candidates into the first K slots of each row, or, with a short list,
-    #    the near ones into the first Ks and the others into the rest (cumsum + dropping
-    #    scatter: on CPU several times faster than a stable argsort / top_k of the mask).
-    ks = spec.short_capacity
-    if ks:
-        rs = spec.short_cutoff + spec.skin
-        near_mask = mask & (r2 < rs * rs)
-        near = jnp.sum(near_mask, axis=1, dtype=jnp.int32)
-        far_mask = mask & ~near_mask
-        # one scatter: near entries to slots [0, ks), the others to [ks, k); overflow dropped
-        pn = jnp.cumsum(near_mask, axis=1, dtype=jnp.int32) - 1
-        pf = ks + jnp.cumsum(far_mask, axis=1, dtype=jnp.int32) - 1
-        pos = jnp.where(near_mask & (pn < ks), pn, jnp.where(far_mask & (pf < k), pf, k))
-        rows = jnp.arange(n, dtype=jnp.int32)[:, None]
-        idx = jnp.full((n, k), sentinel, jnp.int32).at[rows, pos].set(cand, mode="drop")
-        overflow = jnp.any(near > ks) | jnp.any(count - near > k - ks)
-    else:
-        near = jnp.zeros_like(count)
-        (idx,) = compact((cand,), mask, k, (sentinel,))
-        overflow = jnp.any(count > k)
-    overflow = overflow | (max_cell > cap)
+    idx, near = _pack(spec, cand, r2, mask, count)
+    overflow = overflows(spec, Demand(jnp.max(count), max_cell, jnp.max(near), jnp.max(count - near), jnp.int32(0)))
     return NeighborList(idx=idx, count=count, max_cell=max_cell, overflow=overflow,
                         ref=jax.lax.stop_gradient(positions), near=near)
 

@@ -33,11 +33,13 @@ command line's checks) does not start it.
 from __future__ import annotations
 
 import math
+import numbers
 from typing import NamedTuple
 
 import numpy as np
 
 from .config import Config, ConfigError
+from .schedule import Schedule
 
 DEFAULT_TEMPERATURE = 50.0  # Pa
 
@@ -47,23 +49,39 @@ KINDS = ("peak", "cyclepeak", "combined", "mean", "force")
 
 
 class Objective(NamedTuple):
-    """A parsed objective: kind (one of KINDS), index (probe or face; combined: -1), text, unit,
-    weights ((P,) per probe; combined only, else None)."""
+    """A parsed objective (:func:`parse`, once, at the edge): kind (one of KINDS), index (probe or
+    face; combined: -1), text, unit, weights ((P,) per probe; combined only, else None), window
+    ((t0, t1) s as given, checked; None: the default :func:`window_of`), temperature (Pa, of the
+    smooth maximum)."""
 
     kind: str
     index: int
     text: str
     unit: str
     weights: tuple | None = None
+    window: tuple | None = None
+    temperature: float = DEFAULT_TEMPERATURE
 
 
 def _bad(spec: str, why: str) -> ConfigError:
     return ConfigError("--objective", spec, why)
 
 
-def parse(cfg: Config, spec: str) -> Objective:
+def parse(cfg: Config, spec: str, window=None, temperature: float = DEFAULT_TEMPERATURE) -> Objective:
     """'peak:P1', 'cyclepeak:P1', 'combined:P1+0.5*P2', 'mean:P2', 'force:left' or 'force:right'
-    -> Objective (ConfigError naming --objective otherwise)."""
+    -> Objective (ConfigError naming --objective otherwise), with its window (s; None: the
+    default) and temperature (Pa, > 0; ConfigError naming --window or --temperature)."""
+    if not (isinstance(temperature, numbers.Real) and not isinstance(temperature, bool)
+            and math.isfinite(temperature) and temperature > 0):
+        raise ConfigError("--temperature", temperature, "must be > 0 (Pa)")
+    obj = _parse_kind(cfg, spec)._replace(temperature=float(temperature))
+    if window is not None:
+        window = tuple(float(v) for v in window)
+    window_of(cfg, window, obj)  # the window must hold what the objective reads
+    return obj._replace(window=window)
+
+
+def _parse_kind(cfg: Config, spec: str) -> Objective:
     names = [p.name for p in cfg.probes]
     kind, _, arg = spec.partition(":")
     need = f"probe must be one of {names}" if names else "the config has no [[probes]]"
@@ -164,18 +182,17 @@ def cycles(cfg: Config, window) -> list[tuple[float, float]]:
 
 def row_times(cfg: Config, S: int) -> np.ndarray:
     """Mid-times (R,) s of the output intervals of S steps (the ``time`` column of series.csv)."""
-    dt = cfg.solver.dt
-    m = max(1, int(round(cfg.run.output_interval / dt)))
-    return np.array([(k * m + min((k + 1) * m, S)) / 2 * dt for k in range(math.ceil(S / m))])
+    return np.array(Schedule.of(cfg).row_times(S))
 
 
-def evaluate_rows(obj: Objective, cfg: Config, rows, t_mid, window=None, temperature: float = DEFAULT_TEMPERATURE):
+def evaluate_rows(obj: Objective, cfg: Config, rows, t_mid):
     """A probe objective (peak, cyclepeak, combined, mean) from output-interval rows (R, P) Pa
     with mid-times t_mid (R,) s: the series.csv columns of the probes.  Differentiable in rows."""
     import jax.numpy as jnp
 
     rows, t_mid = jnp.asarray(rows), np.asarray(t_mid, float)
-    a, b = window_of(cfg, window, obj)
+    a, b = window_of(cfg, obj.window, obj)
+    temperature = obj.temperature
 
     def smax(x, lo, hi):
         mask = (t_mid >= lo) & (t_mid <= hi) if hi >= b else (t_mid >= lo) & (t_mid < hi)
@@ -197,17 +214,17 @@ def evaluate_rows(obj: Objective, cfg: Config, rows, t_mid, window=None, tempera
     raise ConfigError("--objective", obj.text, "is not a probe objective (force: needs the per-step wall force)")
 
 
-def evaluate(obj: Objective, cfg: Config, probes, wall_force, window=None, temperature: float = DEFAULT_TEMPERATURE):
+def evaluate(obj: Objective, cfg: Config, probes, wall_force):
     """The objective's value from per-step probes (S, P) Pa and wall_force (S, 2) (steps 1..S at
     t = k dt).  Differentiable in both."""
     import jax.numpy as jnp
 
     dt = cfg.solver.dt
     if obj.kind in ("peak", "cyclepeak", "combined"):
-        m = max(1, int(round(cfg.run.output_interval / dt)))
+        m = Schedule.of(cfg).interval
         S = probes.shape[0]
-        return evaluate_rows(obj, cfg, interval_means(jnp.asarray(probes), m), row_times(cfg, S), window, temperature)
-    a, b = window_of(cfg, window, obj)
+        return evaluate_rows(obj, cfg, interval_means(jnp.asarray(probes), m), row_times(cfg, S))
+    a, b = window_of(cfg, obj.window, obj)
     x = jnp.asarray(probes)[:, obj.index] if obj.kind == "mean" else jnp.asarray(wall_force)[:, obj.index]
     t = (1 + np.arange(x.shape[0])) * dt
     mask = (t >= a) & (t <= b)

@@ -56,16 +56,16 @@ def parse_starts(text: str, bounds: tuple[float, float]):
     return vals
 
 
-def optimize(cfg: Config, key: str, objective: str, bounds: tuple[float, float], starts=3, *, iters: int = 15,
-             lr: float | None = None, window=None, temperature: float = objectives.DEFAULT_TEMPERATURE,
-             out_dir: str | None = None, progress: bool = False, estimator: str = "exact", sigma: float | None = None,
-             pairs: int | None = None, seeds=None, window_s: float | None = None) -> dict:
-    """Minimise ``objective`` over traced ``key`` in ``bounds`` from ``starts`` (a count, spread
-    evenly inside the bounds, or a list of values).  lr: Adam's step (default (hi - lo) / 10, in
-    the parameter's unit); estimator and its options: :func:`mpsjax.estimators.estimate` (sigma
-    defaults to a tenth of the bounds' range).  Returns {'best': {'value', 'param'}, 'history':
-    [rows], 'final': [...], 'cost_forward_runs', 'warnings'}."""
-    from . import estimators
+def optimize(cfg: Config, key: str, obj: objectives.Objective, bounds: tuple[float, float], starts=3, *, iters: int = 15,
+             lr: float | None = None, out_dir: str | None = None, progress: bool = False, estimator: str = "exact",
+             sigma: float | None = None, pairs: int | None = None, seeds=None, window_s: float | None = None) -> dict:
+    """Minimise objective ``obj`` (parsed, :func:`mpsjax.objectives.parse`) over traced ``key`` in
+    ``bounds`` from ``starts`` (a count, spread evenly inside the bounds, or a list of values).
+    lr: Adam's step (default (hi - lo) / 10, in the parameter's unit); estimator and its options:
+    :func:`mpsjax.estimators.estimate` (sigma defaults to a tenth of the bounds' range).  The scene
+    is built once; its neighbour buffers, regrown by one iteration, serve the next.  Returns
+    {'best': {'value', 'param'}, 'history': [rows], 'final': [...], 'cost_forward_runs', 'warnings'}."""
+    from . import estimators, problem as problem_mod
 
     lo, hi = bounds
     estimators.check_options(estimator, sigma=sigma, pairs=pairs, window_s=window_s, seeds=seeds)
@@ -88,23 +88,23 @@ def optimize(cfg: Config, key: str, objective: str, bounds: tuple[float, float],
     opt = optax.adam(lr)
     state = opt.init(x)
     history, wall0, cost, warnings = [], time.perf_counter(), 0.0, []
+    prob = problem_mod.build(cfg)
     for it in range(iters + 1):  # the last evaluation is of the final point (no step after it)
-        res = estimators.estimate(cfg, key, objective, x, estimator, window=window, temperature=temperature,
-                                  progress=progress, **opts)
-        g = np.array([r["grad"] if r["status"] == "ok" else 0.0 for r in res])
-        cost += sum(r["cost_forward_runs"] for r in res)
-        for w in res[0]["warnings"]:
+        res, prob = estimators.estimate(prob, key, obj, x, estimator, progress=progress, **opts)
+        g = np.array([r.grad if r.status == "ok" else 0.0 for r in res])
+        cost += sum(r.cost_forward_runs for r in res)
+        for w in res[0].warnings:
             if w not in warnings:
                 warnings.append(w)
         for s, r in enumerate(res):
-            history.append({"iteration": it, "start": s, "param": float(x[s]), "objective": r["value"],
-                            "grad": r["grad"], "stderr": r["stderr"], "status": r["status"], "cost_forward_runs": cost})
+            history.append({"iteration": it, "start": s, "param": float(x[s]), "objective": r.value,
+                            "grad": r.grad, "stderr": r.stderr, "status": r.status, "cost_forward_runs": cost})
         if progress:
             el = time.perf_counter() - wall0
             eta = el / (it + 1) * (iters - it)
             print(f"mpsjax: optimize iteration {it}/{iters} ({el:.0f} s, ETA {eta:.0f} s, {cost:g} forward-run "
                   "equivalents so far): " + ", ".join(
-                      f"{key}={v:.4f} J={'unstable' if r['value'] is None else format(r['value'], '.1f')}" for v, r in zip(x, res)),
+                      f"{key}={v:.4f} J={'unstable' if r.value is None else format(r.value, '.1f')}" for v, r in zip(x, res)),
                   file=sys.stderr, flush=True)
         if it == iters:
             break
@@ -112,8 +112,8 @@ def optimize(cfg: Config, key: str, objective: str, bounds: tuple[float, float],
         x = np.asarray(optax.projections.projection_box(optax.apply_updates(x, upd), lo, hi))
     ok = [h for h in history if h["status"] in ("ok", "diverged") and h["objective"] is not None]
     best = min(ok, key=lambda h: h["objective"]) if ok else None
-    out = {"key": key, "objective": objective, "bounds": [lo, hi], "iterations": iters, "lr": lr,
-           "temperature": temperature, "estimator": estimator, "estimator_options": opts, "cost_forward_runs": cost,
+    out = {"key": key, "objective": obj.text, "bounds": [lo, hi], "iterations": iters, "lr": lr,
+           "temperature": obj.temperature, "window": obj.window, "estimator": estimator, "estimator_options": opts, "cost_forward_runs": cost,
            "warnings": warnings, "best": best, "history": history,
            "final": [h for h in history if h["iteration"] == iters], "wall_s": time.perf_counter() - wall0}
     if out_dir is not None:

@@ -14,6 +14,7 @@ import os
 import platform
 import shutil
 import sys
+from typing import NamedTuple
 
 import numpy as np
 
@@ -63,6 +64,57 @@ def provenance() -> dict:
     except Exception as e:  # provenance never stops a run
         out["jax"] = f"unknown ({e})"
     return out
+
+
+class Timing(NamedTuple):
+    """A batch's clocks, s: wall_s (the whole call, resumed parts included), compile_s, run_s
+    (running the run's chunks), settle_s (the relaxed start's), ck_s (checkpoints), setup
+    ({'scene_s', 'init_s'}), chunk_times (wall s per step of each full chunk), chunk (steps)."""
+
+    wall_s: float
+    compile_s: float
+    run_s: float
+    settle_s: float
+    ck_s: float
+    setup: dict
+    chunk_times: list
+    chunk: int
+
+
+def member_summary(cfg: Config, rec, status: str, message: str, kinds, timing: Timing, sched, *, snapshots, solver: dict,
+                   failure_snapshot, checkpoints, resumed_from_step, batch: dict, provenance: dict) -> dict:
+    """One member's summary.json (docs/outputs.md): status and message, the record's statistics
+    (:meth:`mpsjax.records.Record.summary`), particle counts from kinds (N,), timings, the solver's
+    numbers (``solver``: neighbour reallocations and capacity, precision, preconditioner, memory),
+    files, and the member's place in the batch."""
+    from . import scene as scene_mod
+
+    s = {"status": status, "message": message or "finished"}
+    s.update(rec.summary())
+    counts = {name: int((kinds == k).sum()) for name, k in
+              (("fluid", scene_mod.FLUID), ("wall", scene_mod.WALL), ("dummy", scene_mod.DUMMY), ("inactive", scene_mod.INACTIVE))}
+    n_active = counts["fluid"] + counts["wall"] + counts["dummy"]
+    ct, M = timing.chunk_times, batch["members"]
+    s.update({
+        "particles": counts, "snapshots": snapshots, "wall_time_s": timing.wall_s, "compile_time_s": timing.compile_s,
+        "settle": {"time_s": cfg.run.settle_time, "steps": sched.settle, "wall_time_s": timing.settle_s},
+        "setup_time_s": {**timing.setup, "note": "scene_s: the host scene and neighbour sizing; init_s: the initial "
+                                                 "state (plates placed, first neighbour list), jitted; compilation excluded"},
+        "run_time_s": timing.run_s,
+        "particle_steps_per_s": n_active * s["steps"] / timing.run_s if timing.run_s > 0 else 0.0,
+        "step_time_s": {"median": float(np.median(ct)) if ct else None,
+                        "q25": float(np.percentile(ct, 25)) if ct else None,
+                        "q75": float(np.percentile(ct, 75)) if ct else None, "chunks": len(ct),
+                        "note": f"wall seconds per step of each full {timing.chunk}-step chunk run in this session"
+                                + (f", for all {M} members at once" if M > 1 else "")},
+        **solver, "failure_snapshot": failure_snapshot, "checkpoints": checkpoints,
+        "resumed_from_step": resumed_from_step, "batch": batch, "provenance": provenance,
+    })
+    empty = [k for k, v in s["peaks"].items() if v is None]
+    if empty and status == "ok":
+        s["warnings"] = [f"no output interval at t >= run.peak_after = {cfg.run.peak_after:g} s: peaks of "
+                         f"{', '.join(empty)} are null"]
+    return s
 
 
 class MemberFolder:

@@ -24,49 +24,23 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from . import io  # noqa: E402
-from .config import Config, motion_center  # noqa: E402
+from . import io, motion  # noqa: E402
+from .config import Config  # noqa: E402
 from .config import load as load_config  # noqa: E402
 
 __all__ = ["plot_run", "plot_sweep", "plot_dir", "read_sweep_csv", "motion_title", "outlines", "time_histories", "snapshot_panels",
            "phase_label", "optimizer_history"]
 
 
-def _ramp_np(s: float, T: float) -> float:
-    """mpsjax.motion._ramp on the host: smooth (cosine) 0 -> 1 over [0, T]; a step at 0 if T = 0."""
-    if s <= 0:
-        return 0.0
-    if T <= 0:
-        return 1.0
-    return 0.5 * (1.0 - math.cos(math.pi * min(s / T, 1.0)))
-
-
-def _angles_np(t: float, cfg: Config) -> tuple[float, float]:
-    """(theta rad, X m) of the tank at time t (s): mpsjax.motion.angles on the host."""
-    m = cfg.motion
-    roll = math.radians(m.roll_amplitude) if m.kind in ("roll", "roll_sway") else 0.0
-    sway = m.sway_amplitude if m.kind in ("sway", "roll_sway") else 0.0
-    tau = max(float(t), 0.0)
-    e = _ramp_np(tau, m.ramp_time) if m.ramp_time > 0 else 1.0
-    if m.duration > 0:
-        e *= _ramp_np(m.duration - tau, m.ramp_time)
-    return (e * roll * math.sin(m.frequency * tau + math.radians(m.roll_phase)),
-            e * sway * math.sin(m.frequency * tau + math.radians(m.sway_phase)))
-
-
-def _pose_np(points: np.ndarray, t: float, cfg: Config) -> np.ndarray:
-    """Host (NumPy) tank pose of tank-frame points (M, 2) [x, vertical] at time t (s), as
-    :func:`mpsjax.motion.pose` computes it (roll about motion.center, then sway along x)."""
+def _pose(points: np.ndarray, t: float, cfg: Config) -> np.ndarray:
+    """Inertial positions (M, 2), m, of tank-frame points (M, 2) [x, vertical] at time t (s):
+    :func:`mpsjax.motion.pose` (roll about motion.center, then sway along x) in the (x, vertical)
+    plane."""
     if cfg.motion.kind == "none":
         return points
-    theta, X = _angles_np(t, cfg)
-    c0 = motion_center(cfg)
-    c = np.array([c0[0], c0[-1]], float)
-    d = np.asarray(points, float) - c
-    cs, sn = math.cos(theta), math.sin(theta)
-    r = c + np.stack([cs * d[:, 0] - sn * d[:, 1], sn * d[:, 0] + cs * d[:, 1]], axis=1)
-    r[:, 0] += X
-    return r
+    mp = motion.params_of(cfg)
+    mp = mp._replace(center=mp.center[[0, -1]])
+    return motion.pose(np.asarray(points, float), np.float64(t), mp)
 
 
 def outlines(cfg: Config, t: float) -> list[np.ndarray]:
@@ -78,7 +52,7 @@ def outlines(cfg: Config, t: float) -> list[np.ndarray]:
         z0, z1 = b.height - b.thickness / 2, b.height + b.thickness / 2
         x0, x1 = b.x_start, b.x_start + b.length
         polys.append(np.array([[x0, z0], [x1, z0], [x1, z1], [x0, z1], [x0, z0]], float))
-    return [_pose_np(p, t, cfg) for p in polys]
+    return [_pose(p, t, cfg) for p in polys]
 
 
 def time_histories(cases: list[tuple[str, dict]], probes: list[str], path: str, title: str = "",
@@ -407,28 +381,10 @@ def _member_series(sweep_dir: str, i: int) -> str | None:
     return None
 
 
-def plot_sweep(sweep_dir: str) -> list[str]:
-    """Plot of a sweep folder (sweep.csv, config.toml, members/NNN/ run folders), from disk only.
-
-    Writes ``sweep_dir/plot_sweep.png``: top, the peak of each probe (kPa) against the swept
-    parameter, failed members (status != ok) as x at the peak they had reached (a dotted
-    vertical line where they have none); bottom, every member's pressure history of probe P1
-    (the first probe where there is no P1), from members/NNN/series.csv (or series/NNN.csv),
-    coloured by the parameter value with a colorbar, failed members dashed.  Returns the paths
-    written.  FileNotFoundError: not a folder or no sweep.csv; ValueError: sweep.csv unreadable.
-    """
-    sweep_dir = _need_dir(sweep_dir, "a sweep folder with sweep.csv")
-    table = os.path.join(sweep_dir, "sweep.csv")
-    if not os.path.isfile(table):
-        raise FileNotFoundError(f"{sweep_dir}: not a sweep folder: missing sweep.csv")
-    sw = read_sweep_csv(table)
-    cfg_path = os.path.join(sweep_dir, "config.toml")
-    cfg = load_config(cfg_path) if os.path.isfile(cfg_path) else None
+def _sweep_peaks(a1, sw: dict, ok, order) -> None:
+    """The top panel of plot_sweep: each probe's peak (kPa) against the swept value (sw: as
+    io.read_sweep_csv; ok (M,) bool; order (M,) the members by value)."""
     key, v, probes = sw["key"], sw["values"], sw["probes"]
-    ok = np.array([st == "ok" for st in sw["status"]])
-    order = np.argsort(v, kind="stable")
-
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 8))
     for p in probes:
         pk = sw["peaks"][p] / 1e3
         sel = order[ok[order] & np.isfinite(pk[order])]
@@ -455,6 +411,11 @@ def plot_sweep(sweep_dir: str) -> list[str]:
     if a1.get_legend_handles_labels()[0]:
         a1.legend(fontsize=8)
 
+
+
+def _sweep_histories(fig, a2, sweep_dir: str, sw: dict, ok, order) -> None:
+    """The bottom panel of plot_sweep: probe P1's history (kPa) of every member that has rows."""
+    key, v, probes = sw["key"], sw["values"], sw["probes"]
     hp = "P1" if "P1" in probes or not probes else probes[0]
     cmap = plt.get_cmap("viridis")
     lo, hi = float(v.min()), float(v.max())
@@ -464,6 +425,8 @@ def plot_sweep(sweep_dir: str) -> list[str]:
         f = _member_series(sweep_dir, int(i))
         if f is None:
             continue
+        if not ok[i] and not io.read_series(f).get("time"):
+            continue  # a member that failed before its first output interval has no history to draw
         s = _read_series_checked(f)
         if hp not in s:
             raise ValueError(f"{f}: no column {hp!r} (columns: {', '.join(s)})")
@@ -477,9 +440,36 @@ def plot_sweep(sweep_dir: str) -> list[str]:
                 va="center", transform=a2.transAxes)
     a2.set_xlabel("time (s)")
     a2.set_ylabel(f"{hp} pressure (kPa)")
-    a2.set_title(f"{hp} history of each member ({drawn} of {len(v)}; failed dashed)", fontsize=9, loc="left")
+    a2.set_title(f"{hp} history of each member ({drawn} of {len(v)}; failed dashed; failed before the first output "
+                 "interval: none)", fontsize=9, loc="left")
     a2.grid(alpha=0.3)
 
+
+
+def plot_sweep(sweep_dir: str) -> list[str]:
+    """Plot of a sweep folder (sweep.csv, config.toml, members/NNN/ run folders), from disk only.
+
+    Writes ``sweep_dir/plot_sweep.png``: top, the peak of each probe (kPa) against the swept
+    parameter, failed members (status != ok) as x at the peak they had reached (a dotted
+    vertical line where they have none); bottom, every member's pressure history of probe P1
+    (the first probe where there is no P1), from members/NNN/series.csv (or series/NNN.csv),
+    coloured by the parameter value with a colorbar, failed members dashed.  Returns the paths
+    written.  FileNotFoundError: not a folder or no sweep.csv; ValueError: sweep.csv unreadable.
+    """
+    sweep_dir = _need_dir(sweep_dir, "a sweep folder with sweep.csv")
+    table = os.path.join(sweep_dir, "sweep.csv")
+    if not os.path.isfile(table):
+        raise FileNotFoundError(f"{sweep_dir}: not a sweep folder: missing sweep.csv")
+    sw = read_sweep_csv(table)
+    cfg_path = os.path.join(sweep_dir, "config.toml")
+    cfg = load_config(cfg_path) if os.path.isfile(cfg_path) else None
+    key, v = sw["key"], sw["values"]
+    ok = np.array([st == "ok" for st in sw["status"]])
+    order = np.argsort(v, kind="stable")
+
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 8))
+    _sweep_peaks(a1, sw, ok, order)
+    _sweep_histories(fig, a2, sweep_dir, sw, ok, order)
     nfail = int((~ok).sum())
     title = f"{os.path.basename(os.path.abspath(sweep_dir))}: sweep of {key}, {len(v)} members, {nfail} failed"
     if cfg is not None:

@@ -47,9 +47,9 @@ def probe_pressures(rt, p, consts, st, fluid, wet_wall):
     p: (N,) Pa; fluid, wet_wall: (N,) bool."""
     if consts.probe_q.shape[0] == 0:
         return jnp.zeros(0, rt.dtype)
-    sel = fluid if st.probe_particles == "fluid" else (fluid | wet_wall)
+    sel = fluid if st.probe.particles == "fluid" else (fluid | wet_wall)
     d = norm(rt[None, :, :] - consts.probe_q[:, None, :], axis=-1)  # (P, N)
-    w = weight(d, st.probe_radius) * sel[None, :]
+    w = weight(d, st.probe.radius) * sel[None, :]
     ws = jnp.sum(w, axis=1)
     return jnp.where(ws > 0, jnp.sum(w * p[None, :], axis=1) / jnp.where(ws > 0, ws, 1.0), 0.0)
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 import functools
 import itertools
 import math
-import os
 import time
 from typing import NamedTuple
 
@@ -32,8 +31,11 @@ from jax import lax
 
 from . import baffles as baffles_mod, motion as motion_mod, neighbors, probes, scene as scene_mod
 from .config import Config, ConfigError, motion_center
-from .step import Consts, Params, State, Static, make_step, resolve
-from .traced import TRACED, leaf, traced_key  # noqa: F401  (re-exported: the traced keys)
+from .regularisers import RegulariserOptions
+from .schedule import Schedule
+from .step import Checks, Consts, Params, PressureOptions, ProbeOptions, State, Static, make_step, resolve
+from .surface import SurfaceOptions
+from .traced import leaf
 
 
 class Problem(NamedTuple):
@@ -58,20 +60,25 @@ class Prepared(NamedTuple):
     state: State
 
 def static_of(cfg: Config, sc: scene_mod.Scene, spec: neighbors.NeighborSpec) -> Static:
+    """The Static of a config and its built scene, with neighbour spec ``spec``: the one place
+    where the config's multiples of l0 become metres for the step."""
     s, l0 = cfg.solver, cfg.l0
+    pressure = PressureOptions(
+        gradient=s.gradient, gradient_correction=s.gradient_correction, wall_pressure=s.wall_pressure_in_gradient,
+        clamp_negative=s.clamp_negative, density_source=s.density_source, laplacian_empty=s.laplacian_empty,
+        cg_tol=s.cg_tol, cg_max_iter=s.cg_max_iter, cg_warm_start=s.cg_warm_start, cg_preconditioner=preconditioner(cfg, sc))
+    surface = SurfaceOptions(threshold=s.surface_threshold, nd_beta=s.surface_nd_beta, fluid=s.surface_fluid,
+                             wall=s.surface_wall, pressure=s.surface_pressure)
+    regulariser = RegulariserOptions(
+        collision=s.collision, stage=s.collision_stage, model=s.collision_model, distance=s.collision_distance * l0,
+        restitution=s.restitution, dpc_lambda=s.dpc_lambda, dpc_p_min=s.dpc_p_min, dpc_distance=s.dpc_distance * l0,
+        shifting=s.shifting, shifting_max=s.shifting_max * l0)
     return Static(
-        dim=cfg.dim, l0=l0, dt=s.dt, ref=sc.ref, re_nd=s.re_nd * l0, re_lap=s.re_lap * l0, spec=spec,
-        dtype=s.precision, gradient=s.gradient, gradient_correction=s.gradient_correction,
-        wall_pressure=s.wall_pressure_in_gradient, clamp_negative=s.clamp_negative, collision=s.collision, collision_stage=s.collision_stage,
-        collision_distance=s.collision_distance * l0, restitution=s.restitution,
-        surface_threshold=s.surface_threshold, surface_nd_beta=s.surface_nd_beta,
-        density_source=s.density_source, surface_fluid=s.surface_fluid, surface_wall=s.surface_wall, cg_tol=s.cg_tol, cg_max_iter=s.cg_max_iter,
-        extent=tuple(float(e) for e in sc.extent), closed=cfg.tank.closed,
-        shifting=s.shifting, shifting_max=s.shifting_max * l0,
-        probe_radius=cfg.probe.radius * l0, probe_particles=cfg.probe.particles, cfl_max=s.cfl_max, speed_max=speed_bound(cfg, sc),
-        moving=cfg.motion.kind != "none", laplacian_empty=s.laplacian_empty,
-        cg_warm_start=s.cg_warm_start, cg_preconditioner=preconditioner(cfg, sc),
-        collision_model=s.collision_model, dpc_lambda=s.dpc_lambda, dpc_p_min=s.dpc_p_min, dpc_distance=s.dpc_distance * l0, surface_pressure=s.surface_pressure,
+        dim=cfg.dim, l0=l0, dt=s.dt, ref=sc.ref, re_nd=s.re_nd * l0, re_lap=s.re_lap * l0, spec=spec, dtype=s.precision,
+        extent=tuple(float(e) for e in sc.extent), closed=cfg.tank.closed, moving=cfg.motion.kind != "none",
+        pressure=pressure, surface=surface, regulariser=regulariser,
+        checks=Checks(cfl_max=s.cfl_max, speed_max=speed_bound(cfg, sc)),
+        probe=ProbeOptions(radius=cfg.probe.radius * l0, particles=cfg.probe.particles),
         baffle_windows=tuple(scene_mod.hidden_window(b.length, b.thickness, l0) for b in cfg.baffles))
 
 
@@ -90,13 +97,8 @@ def preconditioner(cfg: Config, sc: scene_mod.Scene) -> str:
 
 
 def motion_params(cfg: Config, dtype=jnp.float64) -> motion_mod.MotionParams:
-    """Traced motion parameters of a config (angles in rad; amplitudes of absent parts 0)."""
-    m = cfg.motion
-    roll = math.radians(m.roll_amplitude) if m.kind in ("roll", "roll_sway") else 0.0
-    sway = m.sway_amplitude if m.kind in ("sway", "roll_sway") else 0.0
-    vals = (roll, sway, m.frequency, math.radians(m.roll_phase), math.radians(m.sway_phase), m.ramp_time, m.duration)
-    return motion_mod.MotionParams(*(jnp.asarray(v, dtype) for v in vals), jnp.asarray(motion_center(cfg), dtype))
-
+    """Traced motion parameters of a config (:func:`mpsjax.motion.params_of`, as JAX arrays)."""
+    return motion_mod.params_of(cfg, dtype, jnp)
 
 
 def with_param(params: Params, key: str, value) -> Params:
@@ -150,9 +152,7 @@ def speed_bound(cfg: Config, sc: scene_mod.Scene | None = None) -> float:
         c = np.asarray(motion_center(cfg), float)
         corners = np.array(list(itertools.product(*[(0.0, float(e)) for e in extent])))
         r = float(np.max(np.linalg.norm(corners - c, axis=1)))
-        roll = math.radians(m.roll_amplitude) if m.kind in ("roll", "roll_sway") else 0.0
-        sway = m.sway_amplitude if m.kind in ("sway", "roll_sway") else 0.0
-        v += (roll * r + sway) * m.frequency
+        v += (m.roll * r + m.sway) * m.frequency
     return v
 
 
@@ -163,8 +163,7 @@ def grid_bounds(cfg: Config, sc: scene_mod.Scene):
     if m.kind == "none":
         return sc.grid_lo, sc.grid_hi
     rolls = m.kind in ("roll", "roll_sway")
-    sway = m.sway_amplitude if m.kind in ("sway", "roll_sway") else 0.0
-    return motion_mod.reach((sc.grid_lo, sc.grid_hi), motion_center(cfg), math.pi if rolls else 0.0, sway)
+    return motion_mod.reach((sc.grid_lo, sc.grid_hi), motion_center(cfg), math.pi if rolls else 0.0, m.sway)
 
 
 def split(cfg: Config, sc: scene_mod.Scene | None = None, spec: neighbors.NeighborSpec | None = None):
@@ -227,21 +226,9 @@ def init_state(st: Static, consts: Consts, params: Params | None = None, t0: flo
 
 
 def prepare(cfg: Config) -> Prepared:
-    """Scene, split and initial state of a config."""
+    """Scene, split and initial state of a config (at the relaxed start's first step, t0 < 0)."""
     st, params, consts, sc = split(cfg)
-    t0 = -int(round(cfg.run.settle_time / cfg.solver.dt)) * cfg.solver.dt
-    return Prepared(cfg, sc, st, params, consts, init_state(st, consts, params, t0))
-
-
-def step_counts(cfg: Config) -> tuple[int, int, int, int]:
-    """(n_total, settle, m, chunk_len): steps to run.end_time, steps of the relaxed start, steps per
-    output interval, and steps per compiled chunk (run.chunk_steps or about 100, a multiple of m)."""
-    dt = cfg.solver.dt
-    n_total = int(round(cfg.run.end_time / dt))
-    settle = int(round(cfg.run.settle_time / dt))
-    m = max(1, int(round(cfg.run.output_interval / dt)))
-    chunk_len = cfg.run.chunk_steps or m * math.ceil(100 / m)
-    return n_total, settle, m, m * math.ceil(chunk_len / m)
+    return Prepared(cfg, sc, st, params, consts, init_state(st, consts, params, Schedule.of(cfg).t0))
 
 
 def make_chunk(st: Static, length: int, remat: bool = False, axis_name=None):
@@ -282,71 +269,6 @@ def compiled_chunk(st: Static, length: int, state, params, consts):
     return fn, time.perf_counter() - t0
 
 
-def enable_compilation_cache(path: str | None = None) -> str:
-    """Turn on JAX's persistent compilation cache (default ~/.cache/mpsjax/jax, or $MPSJAX_CACHE)."""
-    path = path or os.environ.get("MPSJAX_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "mpsjax", "jax")
-    os.makedirs(path, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    return path
-
-
-def memory_estimate(n: int, k: int, d: int, itemsize: int, spec: neighbors.NeighborSpec | None = None) -> int:
-    """Bytes of a step's working set with n particle slots, neighbour capacity k, dimension d and
-    itemsize-byte floats, counted generously: the state (positions, velocities, pressure, the
-    (n, k) neighbour list; twice, as the scan's carry in and out), the constants, ~20 (n, k) and
-    ~4 (n, k, d) pair arrays the step materialises (kernel weights, distances, offsets, gradient
-    and Laplacian terms), ~30 (n, d) per-particle arrays (CG vectors, temporaries) and the cell grid."""
-    nk = n * k
-    state = 2 * (2 * n * d * itemsize + n * itemsize + nk * 4 + n * 4)
-    consts = 2 * n * 4 + n * d * itemsize
-    pairs = 20 * nk * itemsize + 4 * nk * d * itemsize + 2 * nk * 4
-    particles = 30 * n * d * itemsize
-    grid = 2 * 4 * math.prod(spec.n_cells) * spec.cell_capacity if spec is not None else 0
-    return int(state + consts + pairs + particles + grid)
-
-
-def available_memory(limit_gb: float = 0.0) -> tuple[int | None, str]:
-    """(bytes, where from) a run may use: ``limit_gb`` GB when > 0; else the free memory of JAX's
-    first device when it reports one (GPU: bytes_limit - bytes_in_use); else the host's
-    MemAvailable (/proc/meminfo) or available physical pages; (None, ...) when nothing is known."""
-    if limit_gb > 0:
-        return int(limit_gb * 1e9), "run.memory_limit"
-    try:
-        ms = jax.devices()[0].memory_stats()
-    except Exception:  # some backends do not implement it
-        ms = None
-    if ms and "bytes_limit" in ms:
-        return int(ms["bytes_limit"]) - int(ms.get("bytes_in_use", 0)), f"free memory of {jax.devices()[0].device_kind}"
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024, "host MemAvailable"
-    except OSError:
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"), "host available pages"
-    except (ValueError, OSError, AttributeError):
-        return None, "unknown"
-
-
-def check_memory(cfg: Config, st: Static, consts: Consts) -> tuple[int, int | None]:
-    """(estimate, available) bytes; ConfigError (exit code 2) when the estimate does not fit."""
-    n, d = consts.rest.shape
-    itemsize = np.dtype(consts.rest.dtype).itemsize
-    est = memory_estimate(n, st.spec.capacity, d, itemsize, st.spec)
-    avail, source = available_memory(cfg.run.memory_limit)
-    if avail is not None and est > avail:
-        key, val = ("run.memory_limit", cfg.run.memory_limit) if cfg.run.memory_limit > 0 else ("l0", cfg.l0)
-        raise ConfigError(key, val, f"{n} particles x neighbour capacity {st.spec.capacity} ({d}-D, {cfg.solver.precision}) "
-                                    f"need an estimated {est} bytes ({est / 1e9:.3g} GB) but {avail} bytes ({avail / 1e9:.3g} GB) "
-                                    f"are available ({source}); use a coarser l0, a smaller scene, float32, or set run.memory_limit")
-    return est, avail
-
-
-
 def check_precision(cfg: Config) -> None:
     """ConfigError naming solver.precision when a float64 config is built while JAX's x64 mode is
     off (arrays would silently be float32): the CLI and the tests turn it on; a library sets no
@@ -364,22 +286,18 @@ def build(cfg: Config, spec: neighbors.NeighborSpec | None = None) -> Problem:
     return Problem(cfg, st, params, consts, sc)
 
 
-def grow(st: Static, nbr_max, cell_max, short_max, far_max=None, lap_max=None) -> Static:
-    """Static with a neighbour spec large enough for the observed largest neighbour count, cell
-    occupancy, short-section, far-section and pressure-matrix column counts (any shape; their
-    maxima): where an overflow is handled."""
-    spec = neighbors.grow(st.spec, neighbors.NeighborList(None, np.asarray(nbr_max), np.asarray(cell_max), None),
-                          short_max=np.asarray(short_max), far_max=None if far_max is None else np.asarray(far_max),
-                          lap_max=None if lap_max is None else np.asarray(lap_max))
-    return st._replace(spec=spec)
+def regrow(st: Static, demand: neighbors.Demand) -> Static | None:
+    """The Static with neighbour buffers large enough for ``demand`` when it overflows those of
+    ``st`` (:func:`mpsjax.neighbors.overflows`), else None: the one regrow helper of every path
+    (the driver, reverse mode).  demand: host arrays with any leading axes (steps, members; set
+    the entries of members that are not to count to 0)."""
+    demand = neighbors.Demand(*(np.asarray(a) for a in demand))
+    if not np.any(neighbors.overflows(st.spec, demand)):
+        return None
+    return st._replace(spec=neighbors.grow(st.spec, demand))
 
 
 def settle_params(cfg: Config, params: Params) -> Params:
     """params for the relaxed start (run.settle_time): the fluid velocity damped by
     run.settle_damping per step (any leading member axes kept)."""
     return params._replace(damping=jnp.full_like(params.damping, cfg.run.settle_damping))
-
-
-def start_time(cfg: Config) -> float:
-    """The time of the initial state, s: minus the relaxed start's whole steps (0 without one)."""
-    return -int(round(cfg.run.settle_time / cfg.solver.dt)) * cfg.solver.dt

@@ -18,6 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .config import Config
+from .schedule import Schedule
 
 
 class SaveAt(NamedTuple):
@@ -41,11 +42,6 @@ def columns(cfg: Config) -> list[str]:
             "wall_force_left", "wall_force_right", "max_speed", "cg_iters", "n_surface"]
 
 
-def interval_steps(cfg: Config) -> int:
-    """m: steps per output interval."""
-    return max(1, int(round(cfg.run.output_interval / cfg.solver.dt)))
-
-
 class Record:
     """The running record of one member: rows (list of series rows), peaks, statistics, kept
     per-step arrays.  ``n_total``: steps of the run (the size of kept arrays)."""
@@ -54,7 +50,7 @@ class Record:
 
     def __init__(self, cfg: Config, n_total: int, keep_steps=()):
         self.cfg, self.n_total = cfg, n_total
-        self.dt, self.m, self.peak_after = cfg.solver.dt, interval_steps(cfg), cfg.run.peak_after
+        self.dt, self.m, self.peak_after = cfg.solver.dt, Schedule.of(cfg).interval, cfg.run.peak_after
         P = len(cfg.probes)
         self.stats = dict(cg_sum=0, cg_max=0, rebuilds=0, cfl=0.0, res=0.0, escaped=0, steps=0, speed=0.0, noise_n=0, rows=0,
                           raw_peak=np.full(P, -np.inf), noise_sq=np.zeros(P), series_peak=np.full(P, -np.inf),

@@ -1,14 +1,23 @@
-"""One semi-implicit MPS time step (docs/method.md, "Time step") as a pure function.
+"""One semi-implicit MPS time step (docs/method.md, "Time step") as a pure function, built of
+named stages (compare jax-cfd's ``equations.py``):
 
-``make_step(static)`` returns ``step(state, params, consts) -> (state, Observables)``:
+1. :func:`explicit`: u* = u + dt (nu lap u + g), r* = r + dt u* (fluid only);
+2. :func:`solids`: walls and plates at t + dt from their prescribed motion;
+3. :func:`neighbourhood`: neighbours at r*, the optional explicit-stage collision, the pairs;
+4. :func:`surface_stage`: n*, the surface vector, free-surface flags, div u*;
+5. :func:`source`: the pressure equation's source term (solver.density_source, gamma);
+6. :func:`pressure_system` and :func:`pressure_solve`: the equation and its PCG solve;
+7. :func:`correction`: u = u* - dt/rho grad P, r = r* + dt (u - u*);
+8. :func:`regularise`: the final-stage collision model, the relaxed start's damping, shifting;
+9. :func:`observe`: probes, gauges, checks (one :class:`mpsjax.result.Result` code).
 
-1. explicit part: u* = u + dt (nu lap u + g), r* = r + dt u* (fluid only);
-2. solids at t + dt from their prescribed motion;
-3. neighbours at r*; optional collision model; n*, free surface, div u*;
-4. pressure equation (mixed source) by PCG; optional clamping of negative pressure;
-5. implicit part: u = u* - dt/rho grad P, r = r* + dt (u - u*).
+``make_step(static)`` chains them into ``step(state, params, consts) -> (state, Observables)``,
+each stage under ``jax.named_call`` so that profiles and HLO name it.  A new source term or
+regulariser is a new function chosen by the Static config.
 
-Static (hashable, a jit static argument) holds everything that changes shapes or control flow;
+Static (hashable, a jit static argument) holds everything that changes shapes or control flow,
+grouped into :class:`PressureOptions`, :class:`mpsjax.surface.SurfaceOptions`,
+:class:`mpsjax.regularisers.RegulariserOptions`, :class:`Checks` and :class:`ProbeOptions`;
 Params (a pytree of scalars) everything that may be swept or differentiated.
 """
 from __future__ import annotations
@@ -17,15 +26,48 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-from jax import lax
 
-from . import baffles as baffles_mod, motion, multigrid, neighbors, operators as ops, ppe, probes
+from . import baffles as baffles_mod, motion, multigrid, neighbors, operators as ops, ppe, probes, regularisers as reg
+from . import result as result_mod, surface as fs
 from .kernels import Reference
 from .scene import DUMMY, FLUID, INACTIVE, WALL
 
 
+class PressureOptions(NamedTuple):
+    """Static choices of the pressure equation and its solve (solver.*): gradient form, its
+    correction, the walls' part in it, the clamp, the density source, the empty-support rule, CG."""
+
+    gradient: str
+    gradient_correction: bool
+    wall_pressure: str
+    clamp_negative: bool
+    density_source: str
+    laplacian_empty: str
+    cg_tol: float
+    cg_max_iter: int
+    cg_warm_start: bool = True
+    cg_preconditioner: str = "jacobi"
+
+
+class Checks(NamedTuple):
+    """The per-step failure thresholds: cfl_max (max|u| dt / l0), speed_max (m/s)."""
+
+    cfl_max: float
+    speed_max: float
+
+
+class ProbeOptions(NamedTuple):
+    """Probe averaging: radius, m; particles: 'fluid' or 'fluid_wall'."""
+
+    radius: float
+    particles: str
+
+
 class Static(NamedTuple):
-    """Hashable configuration of a compiled step. Lengths in m, times in s."""
+    """Hashable configuration of a compiled step. Lengths in m, times in s.  dim; l0; dt; ref: the
+    kernel's reference sums; re_nd, re_lap: kernel radii; spec: the neighbour buffers; dtype;
+    extent: the tank's inner size; closed: it has a lid; moving: a prescribed motion;
+    baffle_windows: each plate's hidden-site window; then the option groups."""
 
     dim: int
     l0: float
@@ -35,39 +77,15 @@ class Static(NamedTuple):
     re_lap: float
     spec: neighbors.NeighborSpec
     dtype: str
-    gradient: str
-    gradient_correction: bool
-    wall_pressure: str
-    clamp_negative: bool
-    collision: bool
-    collision_stage: str
-    collision_distance: float
-    restitution: float
-    surface_threshold: float
-    surface_nd_beta: float
-    density_source: str
-    surface_fluid: str
-    surface_wall: str
-    cg_tol: float
-    cg_max_iter: int
     extent: tuple
     closed: bool
-    shifting: float
-    shifting_max: float
-    probe_radius: float
-    probe_particles: str
-    cfl_max: float
-    speed_max: float
     moving: bool
-    laplacian_empty: str
-    cg_warm_start: bool = True
-    cg_preconditioner: str = "jacobi"
+    pressure: PressureOptions
+    surface: fs.SurfaceOptions
+    regulariser: reg.RegulariserOptions
+    checks: Checks
+    probe: ProbeOptions
     baffle_windows: tuple = ()
-    collision_model: str = "dpc"
-    dpc_lambda: float = 0.1
-    dpc_p_min: float = 0.0
-    dpc_distance: float = 0.0  # m (the config's dpc_distance times l0; problem.static_of sets it)
-    surface_pressure: str = "zero"
 
 
 class Params(NamedTuple):
@@ -128,14 +146,13 @@ class State(NamedTuple):
 
 class Observables(NamedTuple):
     """Per-step records: probes (P,) Pa; gauges (G,) m; front_x m; wall_force (2,) pressure force
-    on the faces x = 0 and x = L (outward positive; N per m of width in 2-D, N in 3-D); max_speed m/s; cfl; cg_iters;
-    cg_residual; n_surface; failure flags nan, escaped (count), overflow, cg_fail, cfl_fail, speed_fail; and
-    nbr_max, cell_max, short_max: the largest neighbour count, cell occupancy and short-section count
-    (to re-size on overflow); rebuilt: whether the neighbour list was rebuilt this step (with a
-    skin it is kept while no particle has moved half the skin); far_max: the largest neighbour count
-    outside the list's short section (mpsjax.neighbors.NeighborSpec); lap_max: the most nonzero
-    off-diagonal entries in a row of the pressure matrix (to re-size its compacted columns);
-    bad_index, bad_pos: the first particle beyond a wall or with a non-finite position, else -1."""
+    on the faces x = 0 and x = L (outward positive; N per m of width in 2-D, N in 3-D); max_speed
+    m/s; cfl; cg_iters; cg_residual; n_surface; result: () int32, the step's
+    :class:`mpsjax.result.Result` code; escaped: the count of fluid particles beyond a wall;
+    bad_index, bad_pos: the first particle beyond a wall or with a non-finite position, else -1;
+    rebuilt: whether the neighbour list was rebuilt this step (with a skin it is kept while no
+    particle has moved half the skin); demand: the :class:`mpsjax.neighbors.Demand` of the
+    step's lists (:func:`mpsjax.neighbors.overflows` tells whether it overflowed)."""
 
     probes: jnp.ndarray
     gauges: jnp.ndarray
@@ -146,111 +163,70 @@ class Observables(NamedTuple):
     cg_iters: jnp.ndarray
     cg_residual: jnp.ndarray
     n_surface: jnp.ndarray
-    nan: jnp.ndarray
+    result: jnp.ndarray
     escaped: jnp.ndarray
-    overflow: jnp.ndarray
-    cg_fail: jnp.ndarray
-    cfl_fail: jnp.ndarray
-    speed_fail: jnp.ndarray
-    nbr_max: jnp.ndarray
-    cell_max: jnp.ndarray
-    short_max: jnp.ndarray
     bad_index: jnp.ndarray
     bad_pos: jnp.ndarray
     rebuilt: jnp.ndarray
-    far_max: jnp.ndarray
+    demand: neighbors.Demand
+
+
+class Masks(NamedTuple):
+    """(N,) bool particle classes of a step: fluid, wall, dummy, solid (wall or dummy), active."""
+
+    fluid: jnp.ndarray
+    wall: jnp.ndarray
+    dummy: jnp.ndarray
+    solid: jnp.ndarray
+    active: jnp.ndarray
+
+
+class Neighbourhood(NamedTuple):
+    """The pairs at r*: nbr (the list), rebuilt (() bool); pr: pairs of the whole list; prs: of
+    its short section (the re_nd operators read it: their weights vanish beyond re_nd);
+    fluid_j, wall_j, solid_j: (N, K) bool kinds of pr's neighbours; fluid_s, wall_s, solid_s:
+    the same for prs."""
+
+    nbr: neighbors.NeighborList
+    rebuilt: jnp.ndarray
+    pr: ops.Pairs
+    prs: ops.Pairs
+    fluid_j: jnp.ndarray
+    wall_j: jnp.ndarray
+    solid_j: jnp.ndarray
+    fluid_s: jnp.ndarray
+    wall_s: jnp.ndarray
+    solid_s: jnp.ndarray
+
+
+class SurfaceState(NamedTuple):
+    """At r*: n_star (N,) number density; fvec (N, D) surface vector; surface (N,) bool free-
+    surface flags; unknown (N,) bool rows of the pressure equation; div (N,) 1/s div u*."""
+
+    n_star: jnp.ndarray
+    fvec: jnp.ndarray
+    surface: jnp.ndarray
+    unknown: jnp.ndarray
+    div: jnp.ndarray
+
+
+class System(NamedTuple):
+    """The restricted pressure equation: matvec, b (R,), x0 (R,), prec (a preconditioner: an
+    array for Jacobi/none, a function for multigrid), rows (R,) int32, p_surf ((N,) Pa or None:
+    the Dirichlet values), lap_max () int32 (its most nonzero columns in a row)."""
+
+    matvec: object
+    b: jnp.ndarray
+    x0: jnp.ndarray
+    prec: object
+    rows: jnp.ndarray
+    p_surf: object
     lap_max: jnp.ndarray
 
 
 def gravity_vector(dim: int, g, dtype):
     """(D,) acceleration, m/s^2, pointing down the last axis."""
     return jnp.zeros(dim, dtype).at[-1].set(-g)
-
-
-def collide(pr: ops.Pairs, u, r, fluid, solid_j, dist_min: float, restitution: float, dt: float):
-    """Collision model (Lee et al. 2011): fluid particle i and neighbour j closer than dist_min and
-    approaching exchange normal momentum with restitution e.  Fluid pairs have equal mass (each
-    takes half the impulse); solids are infinitely heavy.  u, r: (N, D). Returns (u, r)."""
-    dist = jnp.sqrt(pr.r2)
-    vn = -ops.dot_rij(pr, ops.differences(pr, u)) / dist  # > 0: approaching
-    close = pr.valid & (dist < dist_min) & (vn > 0) & fluid[:, None]
-    share = jnp.where(solid_j, 1.0, 0.5)
-    du = -ops.sum_rij(pr, (1.0 + restitution) * share * vn * close / dist)
-    return u + du, r + dt * du
-
-
-def dynamic_collision(pr: ops.Pairs, u, r, p, fluid, solid_j, reach: float, lam: float, p_min: float, rho, dt):
-    """Dynamic particle collision (DPC; Jandaghian, Krimi, Zarrati & Shakibaeinia 2021, J. Comput.
-    Phys.): a pairwise, antisymmetric regulariser of fluid particle i and neighbour j closer than
-    reach (m: solver.dpc_distance times l0; the paper's is l0).  With d = r_j - r_i, v = u_j - u_i
-    and chi = sqrt(reach / |d| - 1) (the kernel re/r - 1 at re = reach, normalised to 1 at reach/2):
-
-    * an approaching pair (v . d < 0) loses its normal relative velocity in proportion
-      k = min(chi, 1): du_i = k s (v . d) d / |d|^2, s = 1/2 for a fluid j and 1 for a solid
-      (an infinitely heavy wall: the fluid particle takes all of it), j the opposite;
-    * a separating pair is pushed apart by a background pressure that scales with the local one:
-      du_i = -(dt / rho) p_b d / |d|^2, p_b = chi clip(lam |P_i + P_j|, p_min, lam max P).
-
-    At rest on the initial lattice (every |d| >= l0 > reach) both parts vanish.  u, r: (N, D) m/s, m;
-    p: (N,) Pa.  Returns (u, r), r moved by dt du."""
-    r2 = pr.r2
-    near = pr.valid & (r2 < reach * reach) & fluid[:, None]
-    x = reach / jnp.sqrt(r2) - 1.0
-    inside = x > 0
-    chi = jnp.where(inside, jnp.sqrt(jnp.where(inside, x, 1.0)), 0.0)  # finite tangents beyond the reach too
-    vd = ops.dot_rij(pr, ops.differences(pr, u))
-    approach = vd < 0
-    share = jnp.where(solid_j, 1.0, 0.5)
-    coll = jnp.where(near & approach, jnp.minimum(chi, 1.0) * share * vd / r2, 0.0)
-    p_max = jnp.max(jnp.where(fluid, p, 0.0))
-    pb = chi * jnp.clip(lam * jnp.abs(p[:, None] + ops.gather(p, pr.j)), p_min, jnp.maximum(lam * p_max, p_min))
-    rep = jnp.where(near & ~approach, -(dt / rho) * pb / r2, 0.0)
-    du = ops.sum_rij(pr, coll + rep)
-    return u + du, r + dt * du
-
-
-def shift(pr: ops.Pairs, fvec, surface, fluid, coef: float, max_shift: float, l0: float, dim: int, n0: float):
-    """Particle shifting: dr_i = -A l0^2 grad C_i, grad C_i = (D/n0) sum_j r_ij / r_ij^2 W (over all
-    neighbours, solids included), moving fluid particles down the concentration gradient without
-    changing their velocity.  Free-surface particles move only tangentially (normal from F).
-    Each shift is capped at max_shift (m). Returns (N, D) displacements, m."""
-    gc = (dim / n0) * ops.sum_rij(pr, pr.w_nd / pr.r2)
-    dr = -coef * l0**2 * gc
-    nrm = fvec / jnp.maximum(ops.norm(fvec, axis=1, keepdims=True), 1e-30)
-    dr = jnp.where(surface[:, None], dr - jnp.sum(dr * nrm, 1, keepdims=True) * nrm, dr)
-    mag = ops.norm(dr, axis=1, keepdims=True)
-    dr = dr * jnp.minimum(1.0, max_shift / jnp.maximum(mag, 1e-30))
-    return jnp.where(fluid[:, None], dr, 0.0)
-
-
-def free_surface(fvec, n_star, fluid, wall, st: Static):
-    """(N,) bool free-surface (Dirichlet, P = 0) flags from the surface vector F (N, D) and n* (N,).
-
-    |F| > threshold |F|0 is the vector test; n* < beta n0 the number-density test.  Fluid:
-    'F_and_nd' requires both (a particle with a nearly full support is never surface, which stops
-    the flicker of the row below the surface), 'F_or_nd' either, 'F' the vector test alone.
-    Walls: 'F_or_nd' catches dry wall particles at the contact line and in concave corners that
-    the vector test misses.  Particles with n* < 0.5 n0 (isolated, splashing) are always surface.
-    """
-    f_test = ops.norm(fvec, axis=1) > st.surface_threshold * st.ref.f0
-    nd_test = n_star < st.surface_nd_beta * st.ref.n0_nd
-    rule_f = {"F": f_test, "F_and_nd": f_test & nd_test, "F_or_nd": f_test | nd_test}[st.surface_fluid]
-    rule_w = {"F": f_test, "F_or_nd": f_test | nd_test}[st.surface_wall]
-    isolated = n_star < 0.5 * st.ref.n0_nd
-    return jnp.where(fluid, rule_f, jnp.where(wall, rule_w, False)) | isolated
-
-
-def surface_value(fvec, n_star, surf_fluid, rho, g, st: Static):
-    """(N,) Pa, the Dirichlet value of the free-surface fluid particles, or None for P = 0 there
-    (solver.surface_pressure = 'zero').  'hydrostatic': a surface particle's centre lies half a
-    spacing inside the volume it stands for, so it gets the hydrostatic pressure of that depth,
-    rho g (l0/2) max(n_z, 0), n = F / |F| the outward surface normal (F: (N, D) surface vector);
-    particles with n* < 0.5 n0 (splashes) keep 0."""
-    if st.surface_pressure == "zero":
-        return None
-    nz = fvec[:, -1] / jnp.maximum(ops.norm(fvec, axis=1), 1e-30)
-    ok = surf_fluid & (n_star >= 0.5 * st.ref.n0_nd)
-    return jnp.where(ok, rho * g * 0.5 * st.l0 * jnp.maximum(nz, 0.0), 0.0)
 
 
 def resolve(consts: Consts, params: Params, st: Static) -> Consts:
@@ -260,163 +236,205 @@ def resolve(consts: Consts, params: Params, st: Static) -> Consts:
     return consts._replace(kind=kind, rest=rest)
 
 
+def masks_of(kind) -> Masks:
+    """The particle classes of kind (N,) int32."""
+    fluid, wall, dummy = kind == FLUID, kind == WALL, kind == DUMMY
+    return Masks(fluid, wall, dummy, wall | dummy, kind != INACTIVE)
+
+
+def explicit(state: State, params: Params, mk: Masks, st: Static, dt):
+    """Stage 1, at r^n with last step's neighbour table: (u*, r*) (N, D) m/s, m; viscosity and
+    gravity move the fluid only."""
+    g = gravity_vector(st.dim, params.gravity, state.pos.dtype)
+    pr0 = ops.pairs(state.pos, state.nbr.idx, st.re_nd, st.re_lap)
+    lap_u = ops.laplacian(pr0, state.vel, st.ref.lap_coef)
+    u_star = jnp.where(mk.fluid[:, None], state.vel + dt * (params.viscosity * lap_u + g), state.vel)
+    r_star = jnp.where(mk.fluid[:, None], state.pos + dt * u_star, state.pos)
+    return u_star, r_star
+
+
+def solids(consts: Consts, t1, mp, mk: Masks, u_star, r_star):
+    """Stage 2: walls and plates at their prescribed pose at t1 = t + dt (s); (u*, r*)."""
+    s_pos, s_vel = motion.solid_state(consts.rest, t1, mp)
+    return jnp.where(mk.solid[:, None], s_vel, u_star), jnp.where(mk.solid[:, None], s_pos, r_star)
+
+
+def neighbourhood(st: Static, nbr0, kind, mk: Masks, u_star, r_star, dt, axis_name=None):
+    """Stage 3: the neighbour list at r* (kept while the skin allows), Lee's collision model if it
+    acts at the explicit stage, and the pairs.  Returns (Neighbourhood, u*, r*)."""
+    rg = st.regulariser
+    nbr, rebuilt = neighbors.update(st.spec, nbr0, r_star, mk.active, axis_name)
+    pr = ops.pairs(r_star, nbr.idx, st.re_nd, st.re_lap)
+    kind_j = ops.gather(kind, nbr.idx)  # sentinel reads 0 but its weights are 0
+    fluid_j, wall_j = (kind_j == FLUID) & pr.valid, (kind_j == WALL) & pr.valid
+    solid_j = ((kind_j == WALL) | (kind_j == DUMMY)) & pr.valid
+    if rg.collision and rg.stage in ("explicit", "both"):
+        u_star, r_star = reg.collide(pr, u_star, r_star, mk.fluid, solid_j, rg.distance, rg.restitution, dt)
+        pr = ops.pairs(r_star, nbr.idx, st.re_nd, st.re_lap)
+    ks = st.spec.short_capacity
+    if ks:
+        prs = ops.head(pr, ks)
+        fluid_s, wall_s, solid_s = fluid_j[:, :ks], wall_j[:, :ks], solid_j[:, :ks]
+    else:
+        prs, fluid_s, wall_s, solid_s = pr, fluid_j, wall_j, solid_j
+    return Neighbourhood(nbr, rebuilt, pr, prs, fluid_j, wall_j, solid_j, fluid_s, wall_s, solid_s), u_star, r_star
+
+
+def surface_stage(st: Static, prs: ops.Pairs, mk: Masks, u_star) -> SurfaceState:
+    """Stage 4: number density, surface vector and flags, and div u* at r* (short section)."""
+    n_star = ops.number_density(prs)
+    fvec = ops.surface_vector(prs, st.dim, st.ref.n0_nd)
+    surface = fs.flags(fvec, n_star, mk.fluid, mk.wall, st.surface, st.ref)
+    unknown = (mk.fluid | mk.wall) & ~surface
+    div = ops.divergence(prs, u_star, st.dim, st.ref.n0_nd)
+    return SurfaceState(n_star, fvec, surface, unknown, div)
+
+
+def source(st: Static, params: Params, sf: SurfaceState, prs: ops.Pairs, dt):
+    """Stage 5: the source term (N,) Pa/m^2 of the pressure equation lap P = src:
+    (1 - gamma) (rho/dt) div u* - gamma (rho/dt^2) (n* - n0)/n0, with the density deviation as
+    solver.density_source asks ('full'; 'compression': max(n* - n0, 0); 'interior': full except
+    within re_nd of the free surface)."""
+    rho, gamma = params.density, params.gamma
+    dn = sf.n_star - st.ref.n0_nd
+    if st.pressure.density_source == "compression":
+        dn = jnp.maximum(dn, 0.0)
+    elif st.pressure.density_source == "interior":
+        near_surface = jnp.any(ops.gather(sf.surface, prs.j) & (prs.w_nd > 0), axis=1) | sf.surface
+        dn = jnp.where(near_surface, jnp.maximum(dn, 0.0), dn)
+    return (1.0 - gamma) * rho / dt * sf.div - gamma * rho / dt**2 * dn / st.ref.n0_nd
+
+
+def pressure_system(st: Static, params: Params, consts: Consts, hood: Neighbourhood, sf: SurfaceState, mk: Masks,
+                    src, p_prev, r_star, dt) -> System:
+    """Stage 6: the pressure equation over the rows that may be unknown (consts.rows) and the
+    matrix's nonzero columns: Dirichlet surface values moved to the right-hand side, the
+    compressibility on the diagonal, the warm start and the preconditioner."""
+    ref, pr, po = st.ref, hood.pr, st.pressure
+    rho = params.density
+    b = jnp.where(sf.unknown, -src, 0.0)
+    fw_j = (hood.fluid_j | hood.wall_j).astype(r_star.dtype)
+    p_surf = fs.value(sf.fvec, sf.n_star, mk.fluid & sf.surface, rho, params.gravity, st.surface, ref, st.l0)
+    if p_surf is not None:
+        # the known surface values move to the right-hand side of their unknown neighbours
+        known = ops.gather(p_surf, pr.j) * fw_j * ~ops.gather(sf.unknown, pr.j)
+        b = b + jnp.where(sf.unknown, ref.lap_coef * jnp.sum(pr.w_lap * known, axis=1), 0.0)
+    empty_zero = mk.fluid if po.laplacian_empty == "zero" else None
+    off, diag = ppe.operator_weights(pr, sf.unknown, fw_j, ref.lap_coef, rho * params.compressibility / dt**2,
+                                     empty_zero, ref.n0_lap)
+    x0 = jnp.where(sf.unknown, p_prev, 0.0) if po.cg_warm_start else jnp.zeros_like(p_prev)
+    rows = consts.rows
+    j_r, unk_r, off_r, diag_r, cols = ppe.restrict(rows, pr.j, sf.unknown, off, diag, st.spec.lap_capacity)
+    matvec = ppe.matvec_of(j_r, unk_r, off_r, diag_r)
+    if po.cg_preconditioner == "multigrid":
+        hier = multigrid.build(st.spec, r_star[rows], j_r, unk_r, diag_r, off_r)
+        dims = multigrid.grid_dims(st.spec.n_cells)
+        prec = lambda r: multigrid.apply(hier, r, dims)  # noqa: E731
+    else:
+        prec = diag_r if po.cg_preconditioner == "jacobi" else jnp.ones_like(diag_r)
+    return System(matvec, b[rows], x0[rows], prec, rows, p_surf, jnp.max(cols))
+
+
+def pressure_solve(st: Static, sys_: System, unknown, p_prev):
+    """Stage 6b: PCG on the system; (P (N,) Pa, ppe info).  Rows that are not unknown get their
+    Dirichlet value; negative pressure is clamped to 0 if solver.clamp_negative."""
+    p, info = ppe.solve(sys_.matvec, sys_.b, sys_.x0, sys_.prec, st.pressure.cg_tol, st.pressure.cg_max_iter)
+    p = jnp.zeros_like(p_prev).at[sys_.rows].set(p)
+    p = jnp.where(unknown, p, 0.0 if sys_.p_surf is None else sys_.p_surf)
+    if st.pressure.clamp_negative:
+        p = jnp.maximum(p, 0.0)
+    return p, info
+
+
+def correction(st: Static, hood: Neighbourhood, mk: Masks, p, rho, u_star, r_star, dt):
+    """Stage 7: the pressure gradient (solver.gradient, its correction, the walls' part) and the
+    implicit correction of the fluid; (u, r) (N, D)."""
+    po, prs = st.pressure, hood.prs
+    if po.wall_pressure == "excluded":
+        gmask = hood.fluid_s
+        p_g = p
+    else:
+        gmask = hood.fluid_s | hood.wall_s
+        p_g = jnp.where(mk.wall & (po.wall_pressure == "zero"), 0.0, p)
+    gmask = gmask.astype(r_star.dtype)
+    cmat = None
+    if po.gradient_correction:
+        cmat = ops.correction_matrix(prs, gmask, st.dim, st.ref.n0_nd, 0.05 if st.dim == 2 else 0.01)
+    push_only = hood.wall_s if po.wall_pressure == "repulsive" else None
+    grad = ops.pressure_gradient(prs, p_g, gmask, st.dim, st.ref.n0_nd, po.gradient, cmat, push_only)
+    u_new = jnp.where(mk.fluid[:, None], u_star - dt / rho * grad, u_star)
+    r_new = jnp.where(mk.fluid[:, None], r_star + dt * (u_new - u_star), r_star)
+    return u_new, r_new
+
+
+def regularise(st: Static, hood: Neighbourhood, sf: SurfaceState, mk: Masks, p, params: Params, u_new, r_new, dt):
+    """Stage 8: the collision model at the final stage (DPC or Lee's, at the corrected
+    positions), the relaxed start's damping (Params.damping), and particle shifting; (u, r)."""
+    rg = st.regulariser
+    if rg.collision and rg.stage in ("final", "both"):
+        pr_new = ops.pairs(r_new, hood.prs.j, st.re_nd, st.re_nd)
+        if rg.model == "dpc":
+            u_new, r_new = reg.dynamic_collision(pr_new, u_new, r_new, p, mk.fluid, hood.solid_s, rg.dpc_distance,
+                                                 rg.dpc_lambda, rg.dpc_p_min, params.density, dt)
+        else:
+            u_new, r_new = reg.collide(pr_new, u_new, r_new, mk.fluid, hood.solid_s, rg.distance, rg.restitution, dt)
+    u_new = jnp.where(mk.fluid[:, None], (1.0 - params.damping) * u_new, u_new)
+    if rg.shifting > 0:
+        r_new = r_new + reg.shift(hood.prs, sf.fvec, sf.surface, mk.fluid, rg.shifting, rg.shifting_max, st.l0, st.dim,
+                                  st.ref.n0_nd)
+    return u_new, r_new
+
+
+def observe(st: Static, consts: Consts, hood: Neighbourhood, sf: SurfaceState, mk: Masks, sys_: System, info, p,
+            u_new, r_new, t1, mp, dt) -> Observables:
+    """Stage 9: probes, gauges, front, wall force, and the step's checks as one result code."""
+    speed = jnp.where(mk.fluid, ops.norm(u_new, axis=1), 0.0)
+    max_speed = jnp.max(speed)
+    cfl = max_speed * dt / st.l0
+    rt = motion.to_tank_frame(r_new, t1, mp)
+    obs_p = probes.probe_pressures(rt, p, consts, st, mk.fluid, mk.wall & sf.unknown)
+    gauges = probes.gauge_levels(rt, consts, st, mk.fluid)
+    front = probes.front_position(rt, mk.fluid)
+    out = probes.outside_tank(rt, st) & mk.fluid
+    escaped = jnp.sum(out).astype(jnp.int32)
+    finite_r = jnp.all(jnp.isfinite(r_new), axis=1)
+    bad = out | ~finite_r
+    bad_index = jnp.where(jnp.any(bad), jnp.argmax(bad), -1).astype(jnp.int32)
+    nan = ~(jnp.all(finite_r) & jnp.all(jnp.isfinite(p)))
+    cg_fail = (info.iterations >= st.pressure.cg_max_iter) & (info.residual > st.pressure.cg_tol)
+    code = result_mod.first([(nan, result_mod.Result.NAN), (escaped > 0, result_mod.Result.ESCAPED),
+                             (cg_fail, result_mod.Result.CG), (cfl > st.checks.cfl_max, result_mod.Result.CFL),
+                             (max_speed > st.checks.speed_max, result_mod.Result.SPEED)])
+    nbr = hood.nbr
+    demand = neighbors.demand_of(nbr, sys_.lap_max)
+    return Observables(obs_p, gauges, front, consts.face_area @ p, max_speed, cfl, info.iterations, info.residual,
+                       jnp.sum(sf.surface & mk.fluid).astype(jnp.int32), code, escaped, bad_index,
+                       r_new[jnp.maximum(bad_index, 0)], hood.rebuilt, demand)
+
+
 def make_step(st: Static, axis_name=None):
-    """Build the pure step function for static configuration ``st``.  axis_name: the name of the
-    ``jax.vmap`` axis the step runs under, if any (members then rebuild their neighbour lists
-    together, :func:`mpsjax.neighbors.update`)."""
-    ref = st.ref
-    D = st.dim
+    """Build the pure step function for static configuration ``st``: the stages above in order.
+    axis_name: the name of the ``jax.vmap`` axis the step runs under, if any (members then
+    rebuild their neighbour lists together, :func:`mpsjax.neighbors.update`)."""
+    nc = jax.named_call
 
     def step(state: State, params: Params, consts: Consts):
         consts = resolve(consts, params, st)
         dt = jnp.asarray(st.dt, state.pos.dtype)
-        kind = consts.kind
-        fluid, wall, dummy = kind == FLUID, kind == WALL, kind == DUMMY
-        solid = wall | dummy
-        active = kind != INACTIVE
-        rho, nu = params.density, params.viscosity
-        g = gravity_vector(D, params.gravity, state.pos.dtype)
+        mk = masks_of(consts.kind)
         mp = params.motion if st.moving else None
-
-        with jax.named_scope("explicit"):
-            # 1. explicit part (viscosity, gravity) at r^n, with last step's neighbour table
-            pr0 = ops.pairs(state.pos, state.nbr.idx, st.re_nd, st.re_lap)
-            lap_u = ops.laplacian(pr0, state.vel, ref.lap_coef)
-            u_star = jnp.where(fluid[:, None], state.vel + dt * (nu * lap_u + g), state.vel)
-            r_star = jnp.where(fluid[:, None], state.pos + dt * u_star, state.pos)
-
-        with jax.named_scope("solids"):
-            # 2. solids follow their prescribed motion at t + dt
-            t1 = state.t + dt
-            s_pos, s_vel = motion.solid_state(consts.rest, t1, mp)
-            r_star = jnp.where(solid[:, None], s_pos, r_star)
-            u_star = jnp.where(solid[:, None], s_vel, u_star)
-
-        with jax.named_scope("neighbours"):
-            # 3. neighbours, collisions, number density, surface, divergence at r*
-            nbr, rebuilt = neighbors.update(st.spec, state.nbr, r_star, active, axis_name)
-            pr = ops.pairs(r_star, nbr.idx, st.re_nd, st.re_lap)
-            kind_j = ops.gather(kind, nbr.idx)  # sentinel reads 0 but its weights are 0
-            fluid_j, wall_j = (kind_j == FLUID) & pr.valid, (kind_j == WALL) & pr.valid
-            solid_j = ((kind_j == WALL) | (kind_j == DUMMY)) & pr.valid
-            if st.collision and st.collision_stage in ("explicit", "both"):
-                u_star, r_star = collide(pr, u_star, r_star, fluid, solid_j, st.collision_distance, st.restitution, dt)
-                pr = ops.pairs(r_star, nbr.idx, st.re_nd, st.re_lap)
-            # the re_nd operators (number density, surface, divergence, gradient, collision,
-            # shifting) read the list's short section: their weights vanish beyond re_nd
-            ks = st.spec.short_capacity
-            if ks:
-                prs = ops.head(pr, ks)
-                fluid_s, wall_s, solid_s = fluid_j[:, :ks], wall_j[:, :ks], solid_j[:, :ks]
-            else:
-                prs, fluid_s, wall_s, solid_s = pr, fluid_j, wall_j, solid_j
-            short_max = jnp.max(nbr.near)
-            far_max = jnp.max(nbr.count - nbr.near)
-
-        with jax.named_scope("surface"):
-            n_star = ops.number_density(prs)
-            fvec = ops.surface_vector(prs, D, ref.n0_nd)
-            surface = free_surface(fvec, n_star, fluid, wall, st)
-            unknown = (fluid | wall) & ~surface
-            div = ops.divergence(prs, u_star, D, ref.n0_nd)
-
-        with jax.named_scope("pressure_equation"):
-            # 4. pressure equation, mixed source term
-            gamma = params.gamma
-            dn = n_star - ref.n0_nd
-            if st.density_source == "compression":
-                dn = jnp.maximum(dn, 0.0)
-            elif st.density_source == "interior":
-                near_surface = jnp.any(ops.gather(surface, prs.j) & (prs.w_nd > 0), axis=1) | surface
-                dn = jnp.where(near_surface, jnp.maximum(dn, 0.0), dn)
-            src = (1.0 - gamma) * rho / dt * div - gamma * rho / dt**2 * dn / ref.n0_nd
-            b = jnp.where(unknown, -src, 0.0)
-            fw_j = (fluid_j | wall_j).astype(state.pos.dtype)
-            p_surf = surface_value(fvec, n_star, fluid & surface, rho, params.gravity, st)
-            if p_surf is not None:
-                # the known surface values move to the right-hand side of their unknown neighbours
-                known = ops.gather(p_surf, pr.j) * fw_j * ~ops.gather(unknown, pr.j)
-                b = b + jnp.where(unknown, ref.lap_coef * jnp.sum(pr.w_lap * known, axis=1), 0.0)
-            empty_zero = fluid if st.laplacian_empty == "zero" else None
-            off, diag = ppe.operator_weights(pr, unknown, fw_j, ref.lap_coef, rho * params.compressibility / dt**2,
-                                             empty_zero, ref.n0_lap)
-            x0 = jnp.where(unknown, state.p, 0.0) if st.cg_warm_start else jnp.zeros_like(state.p)
-            # CG over the rows that may be unknown only, and the matrix's nonzero columns
-            rows = consts.rows
-            j_r, unk_r, off_r, diag_r, cols = ppe.restrict(rows, pr.j, unknown, off, diag, st.spec.lap_capacity)
-            lap_max = jnp.max(cols)
-            lap_over = (lap_max > st.spec.lap_capacity) if st.spec.lap_capacity else jnp.asarray(False)
-            matvec = ppe.matvec_of(j_r, unk_r, off_r, diag_r)
-            b, x0 = b[rows], x0[rows]
-            if st.cg_preconditioner == "multigrid":
-                hier = multigrid.build(st.spec, r_star[rows], j_r, unk_r, diag_r, off_r)
-                dims = multigrid.grid_dims(st.spec.n_cells)
-                prec = lambda r: multigrid.apply(hier, r, dims)  # noqa: E731
-            else:
-                prec = diag_r if st.cg_preconditioner == "jacobi" else jnp.ones_like(diag_r)
-
-        with jax.named_scope("pressure_solve"):
-            p, info = ppe.solve(matvec, b, x0, prec, st.cg_tol, st.cg_max_iter)
-            p = jnp.zeros_like(state.p).at[rows].set(p)
-            p = jnp.where(unknown, p, 0.0 if p_surf is None else p_surf)
-            if st.clamp_negative:
-                p = jnp.maximum(p, 0.0)
-
-        with jax.named_scope("correction"):
-            # 5. pressure gradient and implicit correction
-            if st.wall_pressure == "excluded":
-                gmask = fluid_s
-                p_g = p
-            else:
-                gmask = fluid_s | wall_s
-                p_g = jnp.where(wall & (st.wall_pressure == "zero"), 0.0, p)
-            gmask = gmask.astype(state.pos.dtype)
-            cmat = None
-            if st.gradient_correction:
-                cmat = ops.correction_matrix(prs, gmask, D, ref.n0_nd, 0.05 if D == 2 else 0.01)
-            push_only = wall_s if st.wall_pressure == "repulsive" else None
-            grad = ops.pressure_gradient(prs, p_g, gmask, D, ref.n0_nd, st.gradient, cmat, push_only)
-            u_new = jnp.where(fluid[:, None], u_star - dt / rho * grad, u_star)
-            r_new = jnp.where(fluid[:, None], r_star + dt * (u_new - u_star), r_star)
-            if st.collision and st.collision_stage in ("final", "both"):
-                pr_new = ops.pairs(r_new, prs.j, st.re_nd, st.re_nd)
-                if st.collision_model == "dpc":
-                    u_new, r_new = dynamic_collision(pr_new, u_new, r_new, p, fluid, solid_s, st.dpc_distance, st.dpc_lambda,
-                                                     st.dpc_p_min, rho, dt)
-                else:
-                    u_new, r_new = collide(pr_new, u_new, r_new, fluid, solid_s, st.collision_distance, st.restitution, dt)
-            u_new = jnp.where(fluid[:, None], (1.0 - params.damping) * u_new, u_new)
-            if st.shifting > 0:
-                r_new = r_new + shift(prs, fvec, surface, fluid, st.shifting, st.shifting_max, st.l0, D, ref.n0_nd)
-
-        with jax.named_scope("observables"):
-            # observables and checks
-            speed = jnp.where(fluid, ops.norm(u_new, axis=1), 0.0)
-            max_speed = jnp.max(speed)
-            cfl = max_speed * dt / st.l0
-            rt = motion.to_tank_frame(r_new, t1, mp)
-            obs_p = probes.probe_pressures(rt, p, consts, st, fluid, wall & unknown)
-            gauges = probes.gauge_levels(rt, consts, st, fluid)
-            front = probes.front_position(rt, fluid)
-            out = probes.outside_tank(rt, st) & fluid
-            escaped = jnp.sum(out).astype(jnp.int32)
-            finite_r = jnp.all(jnp.isfinite(r_new), axis=1)
-            bad = out | ~finite_r
-            bad_index = jnp.where(jnp.any(bad), jnp.argmax(bad), -1).astype(jnp.int32)
-            nan = ~(jnp.all(finite_r) & jnp.all(jnp.isfinite(p)))
-            cg_fail = (info.iterations >= st.cg_max_iter) & (info.residual > st.cg_tol)
-            wall_force = consts.face_area @ p
-            obs = Observables(obs_p, gauges, front, wall_force, max_speed, cfl, info.iterations, info.residual,
-                              jnp.sum(surface & fluid).astype(jnp.int32), nan, escaped, nbr.overflow | lap_over, cg_fail,
-                              cfl > st.cfl_max, max_speed > st.speed_max, jnp.max(nbr.count), nbr.max_cell, short_max, bad_index,
-                              r_new[jnp.maximum(bad_index, 0)], rebuilt, far_max, lap_max)
-
-        new = State(r_new, u_new, p, t1, state.step + 1, nbr)
-        return new, obs
+        t1 = state.t + dt
+        u_star, r_star = nc(explicit, name="explicit")(state, params, mk, st, dt)
+        u_star, r_star = nc(solids, name="solids")(consts, t1, mp, mk, u_star, r_star)
+        hood, u_star, r_star = nc(neighbourhood, name="neighbours")(st, state.nbr, consts.kind, mk, u_star, r_star, dt,
+                                                                    axis_name)
+        sf = nc(surface_stage, name="surface")(st, hood.prs, mk, u_star)
+        src = nc(source, name="source")(st, params, sf, hood.prs, dt)
+        sys_ = nc(pressure_system, name="pressure_equation")(st, params, consts, hood, sf, mk, src, state.p, r_star, dt)
+        p, info = nc(pressure_solve, name="pressure_solve")(st, sys_, sf.unknown, state.p)
+        u_new, r_new = nc(correction, name="correction")(st, hood, mk, p, params.density, u_star, r_star, dt)
+        u_new, r_new = nc(regularise, name="regulariser")(st, hood, sf, mk, p, params, u_new, r_new, dt)
+        obs = nc(observe, name="observables")(st, consts, hood, sf, mk, sys_, info, p, u_new, r_new, t1, mp, dt)
+        return State(r_new, u_new, p, t1, state.step + 1, hood.nbr), obs
 
     return step
-
-
-def failed(obs: Observables):
-    """() bool: any failure flag in one step's observables."""
-    return obs.nan | (obs.escaped > 0) | obs.overflow | obs.cg_fail | obs.cfl_fail | obs.speed_fail

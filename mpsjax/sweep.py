@@ -25,10 +25,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import devices as dev, io, outputs, problem as problem_mod, simulate
+from . import devices as dev, io, memory, outputs, problem as problem_mod, simulate
 from .config import Config, ConfigError, to_toml
 from .records import SaveAt
-from .traced import member_configs, parse_values  # noqa: F401  (re-exported)
+from .traced import member_configs
 
 
 def stack_params(params, key: str, values, seeds=None):
@@ -43,8 +43,8 @@ def stack_params(params, key: str, values, seeds=None):
 def batch_size(cfg: Config, st, n_particles: int, members: int, n_dev: int) -> int:
     """Members per batch: as many as the memory estimate allows (a multiple of the device count)."""
     itemsize = 8 if cfg.solver.precision == "float64" else 4
-    est = problem_mod.memory_estimate(n_particles, st.spec.capacity, cfg.dim, itemsize, st.spec)
-    avail, _ = problem_mod.available_memory(cfg.run.memory_limit)
+    est = memory.memory_estimate(n_particles, st.spec.capacity, cfg.dim, itemsize, st.spec)
+    avail, _ = memory.available_memory(cfg.run.memory_limit)
     per_dev = max(1, int(0.5 * avail // est)) if avail else members
     return max(n_dev, min(members, per_dev * n_dev) // n_dev * n_dev)
 

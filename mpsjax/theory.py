@@ -338,3 +338,115 @@ def linear_response(t, point, theta, dtheta, ddtheta, x=None, dx=None, ddx=None,
     xi = xp - length / 2
     phi_t = ddX * (xi - F @ md.A) + ddth * (_psi(md, xp, zp) - F @ md.B) + dphi @ F
     return rho * g * (depth - zp) - rho * g * th * xi - rho * phi_t
+
+
+# --------------------------------------------------------------------------- a run against it
+# The forced-roll check of linear theory (tests/test_sloshing.py; experiments/roll_regularisers.py
+# runs it under other solver settings): the bundled still-water scene rolled 1 degree, each
+# left-wall probe with a mirror on the far wall.  These take a Config (the package's config and
+# scene modules are imported where used: the functions above stay numpy only).
+
+ROLL_CHECK_PROBES = {"P1": (0.0, 0.06), "P2": (0.0, 0.25)}  # the scene's left-wall probes (x, z), m
+ROLL_CHECK_MIRRORS = {"P1": "P1R", "P2": "P2R"}  # each one's mirror at x = L (L = 0.92 m)
+
+
+def roll_check_config(omega, forced, free, overrides=None, *, l0=0.023, dt=1e-3):
+    """The forced-roll check's scene, a Config: configs/hydrostatic.toml (the reference tank,
+    L = 0.92 m, 0.31 m of water, P1 and P2 on the left wall, 0.2 s relaxed start, 5 ms rows) at
+    l0 (m) and dt (s), float64 (cg_tol 1e-8), with mirror probes P1R, P2R on the far wall, rolled
+    1 degree about the tank centre at omega (rad/s), ramped in over 0.5 s, for forced s; with
+    free > 0 s the roll stops (ramped out) at forced s and the run goes on free s (the end rounded
+    to the 5 ms rows).  overrides: further {dotted key: value}, applied last."""
+    from . import config
+
+    over = {"motion.kind": "roll", "motion.roll_amplitude": 1.0, "motion.ramp_time": 0.5, "run.progress": False,
+            "solver.precision": "float64", "solver.cg_tol": 1e-8, "l0": l0, "solver.dt": dt,
+            "motion.frequency": omega, "run.end_time": round((forced + free) / 0.005) * 0.005}
+    for i, (p, q) in enumerate(ROLL_CHECK_PROBES.items()):
+        over[f"probes.{2 + i}.name"], over[f"probes.{2 + i}.position"] = ROLL_CHECK_MIRRORS[p], [0.92, q[1]]
+    if free > 0:
+        over["motion.duration"] = forced
+    return config.load(config.bundled()["hydrostatic"], {**over, **(overrides or {})})
+
+
+def odd_part(series, probe):
+    """Half the difference of ``probe`` and its mirror (ROLL_CHECK_MIRRORS) in ``series`` ({column:
+    (T,) array}), Pa: the part of the wall pressure odd in x - L/2, which is all of linear
+    theory's response to roll about the centre and to sway (the hydrostatic mean is even)."""
+    return 0.5 * (np.asarray(series[probe]) - np.asarray(series[ROLL_CHECK_MIRRORS[probe]]))
+
+
+def sampled_point(cfg, point):
+    """(x, z), m: where a left-wall probe at height point[-1] of a 2-D Config reads.  It averages
+    the particle pressures with the kernel around a point probe.offset l0 inside the wall, and a
+    normalised kernel average of a pressure linear in x is the pressure at the weights' centroid
+    (1.13 l0 from the wall on the lattice of the check's scene at l0 = 0.023)."""
+    from . import kernels, scene
+
+    sites = scene.fluid_sites(cfg)
+    s = np.array([cfg.probe.offset * cfg.l0, point[-1]])
+    w = kernels.weight_np(np.linalg.norm(sites - s, axis=1), cfg.probe.radius * cfg.l0)
+    return float(w @ sites[:, 0] / w.sum()), point[-1]
+
+
+def _motion_amplitudes(cfg):
+    """(roll rad, sway m) of the Config's motion."""
+    m = cfg.motion
+    return (np.radians(m.roll_amplitude) if m.kind in ("roll", "roll_sway") else 0.0,
+            m.sway_amplitude if m.kind in ("sway", "roll_sway") else 0.0)
+
+
+def steady_phasor(cfg, point):
+    """Complex amplitude (Pa) of the steady linear pressure at tank-frame point for the Config's
+    harmonic motion (:func:`pressure_harmonic` at the scene's still-water depth, a whole number of
+    rows: :func:`mpsjax.scene.still_water_depth`; roll about the tank centre)."""
+    from . import scene
+
+    m = cfg.motion
+    roll, sway = _motion_amplitudes(cfg)
+    _, amp, ph = pressure_harmonic(point, length=cfg.tank.length, depth=scene.still_water_depth(cfg),
+                                   omega=m.frequency, roll_amplitude=roll, sway_amplitude=sway,
+                                   roll_phase=np.radians(m.roll_phase), sway_phase=np.radians(m.sway_phase),
+                                   center_z=cfg.tank.height / 2, rho=cfg.fluid.density, g=cfg.fluid.gravity)
+    return amp * np.exp(1j * ph)
+
+
+def tilt_phasor(cfg, point):
+    """Complex amplitude (Pa) of the quasi-static tilt term -rho g theta(t) (x_p - L/2) at
+    tank-frame point: what a free surface that stays flat in the inertial frame (never moves)
+    gives there."""
+    roll, _ = _motion_amplitudes(cfg)
+    return (-cfg.fluid.density * cfg.fluid.gravity * roll * (point[0] - cfg.tank.length / 2)
+            * np.exp(1j * np.radians(cfg.motion.roll_phase)))
+
+
+def forced_phasors(cfg, series, w1):
+    """{probe: (simulated, theory, tilt)} complex amplitudes (Pa) at the forcing frequency of a
+    run of the check's scene (ROLL_CHECK_PROBES): the odd part (:func:`odd_part`) fitted with a
+    free mode at w1 (rad/s) over the forced window (after the ramp in, before any ramp out), and
+    :func:`steady_phasor` and :func:`tilt_phasor` at the sampled point (:func:`sampled_point`).
+    series: {column: (T,) array} of the run's series.csv."""
+    from .analysis import phasor
+
+    m, t = cfg.motion, np.asarray(series["time"])
+    end = m.duration - m.ramp_time if m.duration > 0 else np.inf
+    win = (t > m.ramp_time) & (t < end)
+    out = {}
+    for p, q in ROLL_CHECK_PROBES.items():
+        qs = sampled_point(cfg, q)
+        out[p] = (phasor(t[win], odd_part(series, p)[win], m.frequency, [w1]), steady_phasor(cfg, qs),
+                  tilt_phasor(cfg, qs))
+    return out
+
+
+def simulated_natural_frequency(cfg, series):
+    """The scene's simulated first natural frequency, rad/s: the free oscillation (after the
+    roll stops, from 0.3 s on) of the odd part of P1 in a run of the check's scene with free > 0,
+    searched within 0.6-1.4 times theory's at the scene's depth."""
+    from . import scene
+    from .analysis import dominant_frequency
+
+    w1 = natural_frequency(1, cfg.tank.length, scene.still_water_depth(cfg), cfg.fluid.gravity)
+    t = np.asarray(series["time"])
+    free = t > cfg.motion.duration + 0.3
+    return dominant_frequency(t[free], odd_part(series, "P1")[free], lo=0.6 * w1, hi=1.4 * w1)

@@ -13,7 +13,7 @@ DATA = ROOT / "tests" / "data"
 
 
 def pytest_configure(config):
-    from mpsjax.simulate import enable_compilation_cache
+    from mpsjax.compilation import enable_compilation_cache
 
     enable_compilation_cache(os.environ.get("MPSJAX_CACHE") or str(ROOT / ".cache" / "jax"))
     config.addinivalue_line("markers", "slow: longer validations (3-D); run with -m slow")

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mpsjax import baffles, config, scene, simulate
+from mpsjax import baffles, config, problem, scene
 from mpsjax.step import resolve
 
 from scenes import SMALL_TANK
@@ -22,13 +22,13 @@ def test_traced_placement_equals_rebuilt_scene(dim):
     scene built for that placement (plates exactly; fluid sites identical), shapes equal."""
     over = {"dim": dim, "tank.width": 0.16} if dim == 3 else {}
     cfg = config.loads(BAFFLED, over)
-    st, params, consts, sc = simulate.split(cfg)
+    st, params, consts, sc = problem.split(cfg)
     place = jax.jit(lambda p: resolve(consts, p, st))
     for h, x0 in [(0.1, 0.0), (0.137, 0.0), (0.161, 0.05), (0.3, 0.1), (0.063, 0.17)]:
         c2 = cfg.with_overrides({"baffles.0.height": h, "baffles.0.x_start": x0})
         s2 = scene.build(c2)
         assert s2.pos.shape == sc.pos.shape
-        p2 = simulate.with_param(simulate.with_param(params, "baffles.0.height", h), "baffles.0.x_start", x0)
+        p2 = problem.with_param(problem.with_param(params, "baffles.0.height", h), "baffles.0.x_start", x0)
         r = place(p2)
         np.testing.assert_array_equal(np.asarray(r.kind), s2.kind)
         np.testing.assert_allclose(np.asarray(r.rest), s2.pos, atol=1e-12)
@@ -54,8 +54,8 @@ def test_hidden_window_keeps_volume_and_clearance():
 def test_place_is_differentiable():
     """d(plate particle z)/d(height) = 1 and d(x)/d(x_start) = 1, through jax.jvp."""
     cfg = config.loads(BAFFLED)
-    st, params, consts, sc = simulate.split(cfg)
-    f = lambda h: resolve(consts, simulate.with_param(params, "baffles.0.height", h), st).rest
+    st, params, consts, sc = problem.split(cfg)
+    f = lambda h: resolve(consts, problem.with_param(params, "baffles.0.height", h), st).rest
     _, d = jax.jvp(f, (jnp.float64(0.1),), (jnp.float64(1.0),))
     d = np.asarray(d)
     on = sc.body == 1

@@ -90,17 +90,27 @@ def test_profile_step_tiny(tmp_path):
 def test_timing_refuses_a_broken_state(tmp_path):
     """The benchmarks time a state a real run reaches: bench.warmed raises when its warm-up run
     stops, and bench.timed_chunk raises when the timed chunk itself fails (here a speed bound of
-    1 mm/s, which the first steps off the lattice pass), rather than timing a broken state."""
-    from mpsjax import config, simulate
+    1 mm/s, which the first steps off the lattice pass: result code SPEED) or its neighbour
+    buffers overflow (here 2 compacted pressure-matrix columns), rather than timing a broken state."""
+    from mpsjax import config, neighbors, problem
     from mpsjax.bench import Warm
+    from mpsjax.result import Result
 
     cfg = config.loads(SMALL_TANK).with_overrides({"solver.speed_max": 1e-3, "run.settle_time": 0.0})
     with pytest.raises(RuntimeError, match="did not finish"):
         bench.warmed(cfg, 0.02, 5)
-    prep = simulate.prepare(cfg)
-    fn, c = simulate.compiled_chunk(prep.static, 5, prep.state, prep.params, prep.consts)
-    with pytest.raises(RuntimeError, match="speed_fail"):
+    prep = problem.prepare(cfg)
+    fn, c = problem.compiled_chunk(prep.static, 5, prep.state, prep.params, prep.consts)
+    with pytest.raises(RuntimeError, match=Result.SPEED.name):
         bench.timed_chunk(Warm(fn, prep.state, prep.params, prep.consts, prep.static, 5, c))
     ok = bench.warmed(cfg.with_overrides({"solver.speed_max": 0.0}), 0.02, 5)
     t, obs = bench.timed_chunk(ok)
     assert t > 0 and obs["cg_iters"].shape == (5,) and int(ok.state.step) > 0
+    assert np.all(obs["result"] == Result.OK) and isinstance(obs["demand"], neighbors.Demand)
+    assert not np.any(neighbors.overflows(ok.static.spec, obs["demand"]))
+    # the same healthy state with too few matrix columns: the chunk's demand overflows
+    assert ok.static.spec.lap_capacity > 2
+    st2 = ok.static._replace(spec=ok.static.spec._replace(lap_capacity=2))
+    fn2, c2 = problem.compiled_chunk(st2, 5, ok.state, ok.params, ok.consts)
+    with pytest.raises(RuntimeError, match="neighbour overflow"):
+        bench.timed_chunk(ok._replace(fn=fn2, static=st2, compile_s=c2))

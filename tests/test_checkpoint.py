@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import pytest
 
-from mpsjax import checkpoint, cli, config, io, simulate
+from mpsjax import checkpoint, cli, config, io, memory, problem, simulate
 
 from scenes import SMALL_TANK
 
@@ -92,8 +92,8 @@ def test_reference_checkpoints(reference):
     assert meta["spec"]["capacity"] == s["neighbor_capacity"] and meta["labels"] == [0]
     assert [os.path.basename(p) for _, p in mem["snapshots"]] == [f"snapshot_{i:05d}.vtp" for i in range(4)]
     cfg = config.load(str(f))
-    st, params, consts, _ = simulate.split(cfg, spec=checkpoint.spec_from_json(meta["spec"]))
-    one = jax.eval_shape(lambda c, p: simulate.init_state(st, c, p), consts, params)
+    st, params, consts, _ = problem.split(cfg, spec=checkpoint.spec_from_json(meta["spec"]))
+    one = jax.eval_shape(lambda c, p: problem.init_state(st, c, p), consts, params)
     like = jax.tree.map(lambda a: jax.ShapeDtypeStruct((1,) + a.shape, a.dtype), one)  # a batch of one member
     state = checkpoint.restore(str(out), 500, like)
     assert int(state.step[0]) == 500 and abs(float(state.t[0]) - 0.5) < 1e-9
@@ -217,5 +217,5 @@ def test_memory_refusal_before_compiling(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "run.memory_limit" in err
     assert "particles" in err and "neighbour capacity" in err and "10000 bytes" in err and "estimated" in err
     assert not (tmp_path / "out").exists()
-    est = simulate.memory_estimate(10_000, 60, 3, 8)
+    est = memory.memory_estimate(10_000, 60, 3, 8)
     assert 20 * 10_000 * 60 * 8 < est < 40 * 10_000 * 60 * 8 * 3

@@ -12,8 +12,9 @@ import math
 import numpy as np
 import pytest
 
-from mpsjax import estimators, gradients, objectives, optimize, simulate
+from mpsjax import estimators, gradients, objectives, optimize, problem, simulate
 from mpsjax.config import ConfigError
+from mpsjax.design import Design
 
 from scenes import design_config
 
@@ -49,17 +50,21 @@ def test_smoothed_slope_is_the_least_squares_slope_and_exact_for_a_quadratic():
 @pytest.fixture(scope="module")
 def smoothed_run():
     cfg = design_config()
-    return cfg, estimators.estimate(cfg, KEY, OBJ, [0.12, 0.2], "smoothed", sigma=0.01, pairs=2)
+    res, prob = estimators.estimate(problem.build(cfg), KEY, objectives.parse(cfg, OBJ), [0.12, 0.2], "smoothed",
+                                    sigma=0.01, pairs=2)
+    return cfg, res, prob
 
 
 def test_smoothed_estimator_equals_central_difference_of_its_members(smoothed_run):
     """The members are rerun by a sweep (same heights, same seeds); the least-squares slope of the
     smoothed objective over them, a weighted central difference, equals the estimator's."""
-    cfg, res = smoothed_run
-    for r in res:
+    cfg, res, prob = smoothed_run
+    for est in res:
+        r = est.as_dict()  # the JSON shape: the options (sigma, pairs, seeds) at the top level
+        assert r["sigma"] == est.options["sigma"] and r["z"] == est.z
         eps = np.asarray(r["samples"]["eps"])
         pts = [(r["at"] + s * r["sigma"] * e, seed) for e, seed in zip(eps, r["seeds"]) for s in (1, -1)]
-        params, _ = gradients.member_params(cfg, [KEY, "run.seed"], np.array(pts))
+        params, _ = Design.of(cfg, [KEY, "run.seed"]).params(prob.params, np.array(pts))
         run = simulate.run_batch(cfg, params, saveat=gradients.OBJECTIVE_SAVE)
         obj = objectives.parse(cfg, OBJ)
         J = np.array([float(objectives.evaluate(obj, cfg, run.steps["probes"][i], run.steps["wall_force"][i]))
@@ -74,37 +79,39 @@ def test_smoothed_estimator_equals_central_difference_of_its_members(smoothed_ru
 
 
 def test_every_estimator_reports_a_standard_error_and_its_cost(smoothed_run):
-    cfg = design_config()
-    _, sm = smoothed_run
-    ex = estimators.estimate(cfg, KEY, OBJ, [0.15], "exact", seeds=[1, 2])[0]
-    wi = estimators.estimate(cfg, KEY, OBJ, [0.15], "windowed", seeds=[1, 2], window_s=0.05)[0]
+    _, sm, prob = smoothed_run
+    obj = objectives.parse(prob.cfg, OBJ)
+    (ex,), prob = estimators.estimate(prob, KEY, obj, [0.15], "exact", seeds=[1, 2])
+    (wi,), prob = estimators.estimate(prob, KEY, obj, [0.15], "windowed", seeds=[1, 2], window_s=0.05)
     for r in (sm[0], ex, wi):
-        assert r["status"] == "ok" and math.isfinite(r["grad"]) and math.isfinite(r["stderr"]) and r["stderr"] > 0
-        assert r["cost_forward_runs"] > 0 and "warnings" in r
-    assert ex["cost_forward_runs"] == 2 * (1 + estimators.TANGENT_COST)
-    one = estimators.estimate(cfg, KEY, OBJ, [0.15], "exact")[0]  # one realisation: no spread to report
-    assert one["stderr"] is None and "--seeds" in one["stderr_note"]
-    assert not ex["warnings"]  # 0.2 s differentiated: inside the horizon
+        assert r.status == "ok" and math.isfinite(r.grad) and math.isfinite(r.stderr) and r.stderr > 0
+        assert r.cost_forward_runs > 0 and "warnings" in r.as_dict()
+    assert ex.cost_forward_runs == 2 * (1 + estimators.TANGENT_COST)
+    (one,), prob = estimators.estimate(prob, KEY, obj, [0.15], "exact")  # one realisation: no spread to report
+    assert one.stderr is None and "--seeds" in one.stderr_note
+    assert not ex.warnings  # 0.2 s differentiated: inside the horizon
     long = design_config(run__end_time=1.2)
     with pytest.raises(ConfigError, match="--pairs"):
-        estimators.estimate(long, KEY, OBJ, [0.15], "smoothed", pairs=1)
+        estimators.estimate(problem.build(long), KEY, objectives.parse(long, OBJ), [0.15], "smoothed", pairs=1)
     w = estimators.differentiated_time(long, "exact", None)
     assert w == pytest.approx(1.25) and w > estimators.EXACT_HORIZON_S
 
 
 def test_windowed_with_one_window_is_exact_and_restarts_change_it():
     cfg = design_config(run__settle_time=0.0)
-    ex = gradients.forward(cfg, [KEY], OBJ, [[0.15]])[0]
-    whole = gradients.forward(cfg, [KEY], OBJ, [[0.15]], tangent_restart=10 ** 6)[0]
-    short = gradients.forward(cfg, [KEY], OBJ, [[0.15]], tangent_restart=20)[0]
-    assert whole["value"] == ex["value"] and whole["grad"][0] == pytest.approx(ex["grad"][0], rel=1e-12)
-    assert short["value"] == ex["value"] and abs(short["grad"][0] - ex["grad"][0]) > 1e-3 * abs(ex["grad"][0])
+    design, obj, prob = Design.of(cfg, [KEY]), objectives.parse(cfg, OBJ), problem.build(cfg)
+    (ex,), prob = gradients.forward(prob, design, obj, [[0.15]])
+    (whole,), prob = gradients.forward(prob, design, obj, [[0.15]], tangent_restart=10 ** 6)
+    (short,), prob = gradients.forward(prob, design, obj, [[0.15]], tangent_restart=20)
+    assert whole.value == ex.value and whole.grad[0] == pytest.approx(ex.grad[0], rel=1e-12)
+    assert short.value == ex.value and abs(short.grad[0] - ex.grad[0]) > 1e-3 * abs(ex.grad[0])
 
 
 def test_optimizer_with_the_smoothed_estimator_stays_in_bounds_and_counts_cost(tmp_path):
     cfg = design_config()
     lo, hi = 0.1, 0.2
-    res = optimize.optimize(cfg, KEY, OBJ, (lo, hi), starts=[0.11, 0.19], iters=2, estimator="smoothed", pairs=2,
+    res = optimize.optimize(cfg, KEY, objectives.parse(cfg, OBJ), (lo, hi), starts=[0.11, 0.19], iters=2,
+                            estimator="smoothed", pairs=2,
                             sigma=0.01, lr=0.2, out_dir=str(tmp_path))  # a large step: the bounds must hold it
     assert all(lo <= h["param"] <= hi for h in res["history"])
     assert res["cost_forward_runs"] == 3 * 2 * 4  # 3 evaluations x 2 starts x 2 pairs x 2 sides

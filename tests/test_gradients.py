@@ -10,8 +10,9 @@ import os
 
 import pytest
 
-from mpsjax import cli, gradients
+from mpsjax import cli, gradients, objectives, problem
 from mpsjax.config import ConfigError
+from mpsjax.design import Design
 
 from scenes import DESIGN_OVERRIDES, design_config
 
@@ -21,7 +22,13 @@ KEY = "baffles.0.height"
 
 @pytest.fixture(scope="module")
 def fd():
-    return gradients.finite_difference(design_config(), KEY, "peak:P1", 1e-7)
+    cfg = design_config()
+    prob = problem.build(cfg)
+    res, regrown = gradients.finite_difference(prob, KEY, objectives.parse(cfg, "peak:P1"), 1e-7)
+    # the Problem as regrown is handed back to the caller (gradients keeps none between calls)
+    assert isinstance(regrown, problem.Problem) and regrown.cfg == cfg
+    assert regrown.static.spec.capacity >= prob.static.spec.capacity
+    return res
 
 
 def test_forward_mode_matches_finite_difference(fd, capsys):
@@ -40,19 +47,22 @@ def test_forward_mode_matches_finite_difference(fd, capsys):
 @pytest.mark.slow
 def test_reverse_mode_matches_finite_difference(fd):
     """jax.grad of the whole run, with jax.checkpoint on chunks and steps."""
-    r = gradients.reverse(design_config(), [KEY], "peak:P1")[0]
-    assert r["status"] == "ok"
-    assert r["grad"][0] == pytest.approx(fd["fd"], rel=0.05)
+    cfg = design_config()
+    (r,), _ = gradients.reverse(problem.build(cfg), Design.of(cfg, [KEY]), objectives.parse(cfg, "peak:P1"))
+    assert r.status == "ok"
+    assert r.grad[0] == pytest.approx(fd["fd"], rel=0.05)
 
 
 def test_gradient_errors():
+    """The design inputs are checked where they are parsed (Design.of, objectives.parse), before a
+    gradient function runs; reverse mode checks --remat."""
     cfg = design_config()
     with pytest.raises(ConfigError, match="--param"):
-        gradients.forward(cfg, ["solver.dt"], "peak:P1")
+        Design.of(cfg, ["solver.dt"])
     with pytest.raises(ConfigError, match="--objective"):
-        gradients.forward(cfg, [KEY], "peak:P7")
+        objectives.parse(cfg, "peak:P7")
     with pytest.raises(ConfigError, match="--remat"):
-        gradients.reverse(cfg, [KEY], "peak:P1", remat="sometimes")
+        gradients.reverse(problem.build(cfg), Design.of(cfg, [KEY]), objectives.parse(cfg, "peak:P1"), remat="sometimes")
 
 
 def test_bundled_design_demo_is_the_tested_scene():

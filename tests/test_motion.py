@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mpsjax import config, motion, simulate
+from mpsjax import config, motion, problem
 
 
 def _mp(roll=0.1, sway=0.02, omega=4.0, rphase=0.3, sphase=-0.2, ramp=0.0, duration=0.0, center=(0.46, 0.31)):
@@ -91,7 +91,7 @@ def test_3d_roll_keeps_the_width_axis():
 def test_grid_covers_the_rolled_tank():
     """The neighbour grid of a rolling scene holds every tank particle at any roll angle."""
     cfg = config.loads('[motion]\nkind = "roll"\nroll_amplitude = 8.0\nfrequency = 4.0\n', {"l0": 0.04})
-    st, params, consts, sc = simulate.split(cfg)
+    st, params, consts, sc = problem.split(cfg)
     lo = np.asarray(st.spec.lo)
     hi = lo + np.asarray(st.spec.n_cells) * st.spec.cell_size
     for th in np.linspace(-np.pi, np.pi, 13):

@@ -11,9 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mpsjax import config, multigrid, ppe, simulate
-from scenes import SMALL_TANK as SMALL
-from test_ppe import _system, gradient_and_fd
+from mpsjax import config, multigrid, ppe, problem, simulate
+from scenes import SMALL_TANK as SMALL, pressure_gradient_and_fd as gradient_and_fd, pressure_system as _system
 
 COARSEST = 2  # force several grid levels on the small scene
 
@@ -22,7 +21,7 @@ def _hierarchy(theta=0.0):
     st, pr, unknown, fw = _system()
     off, diag = ppe.operator_weights(pr, unknown, fw, st.ref.lap_coef, 1e3 * theta**2)
     cfg = config.loads(SMALL)
-    _, _, consts, _ = simulate.split(cfg)
+    _, _, consts, _ = problem.split(cfg)
     h = multigrid.build(st.spec, consts.rest, pr, unknown, diag, off, coarsest=COARSEST)
     dims = multigrid.grid_dims(st.spec.n_cells, COARSEST)
     return st, ppe.matvec_of(pr.j, unknown, off, diag), unknown, h, dims
@@ -135,7 +134,7 @@ def test_coarsest_factor_never_nan():
     its diagonal, so the preconditioner stays finite (a NaN one would stop CG as if converged)."""
     st, pr, unknown, fw = _system()
     off, diag = ppe.operator_weights(pr, unknown, fw, st.ref.lap_coef, 0.0)
-    _, _, consts, _ = simulate.split(config.loads(SMALL))
+    _, _, consts, _ = problem.split(config.loads(SMALL))
     h = multigrid.build(st.spec, consts.rest, pr, unknown, -diag, -off, coarsest=COARSEST)
     assert np.isfinite(np.asarray(h.chol)).all()
     z = multigrid.apply(h, jnp.where(unknown, 1.0, 0.0), multigrid.grid_dims(st.spec.n_cells, COARSEST))

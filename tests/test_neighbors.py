@@ -9,7 +9,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from hypothesis import given, settings, strategies as st  # noqa: E402
 
-from mpsjax.neighbors import NeighborList, NeighborSpec, allocate, build, grow  # noqa: E402
+from mpsjax.neighbors import (Demand, NeighborList, NeighborSpec, allocate, build, demand_of, grow,  # noqa: E402
+                              overflows)
 
 build_jit = jax.jit(build, static_argnums=0)
 build_vmap = jax.jit(jax.vmap(build, in_axes=(None, 0, 0)), static_argnums=0)
@@ -118,26 +119,122 @@ def test_overflow_then_grow(shrink):
     assert all(g <= r for g, r in zip(got, ref))  # incomplete but never wrong
     if "capacity" in shrink:  # cells did not overflow: counts are still exact
         np.testing.assert_array_equal(np.asarray(nl.count), [len(s) for s in ref])
-    spec2 = grow(spec, nl)
+    assert bool(overflows(spec, demand_of(nl)))  # the list's flag is the one test of its demand
+    spec2 = grow(spec, demand_of(nl))
     assert spec2.capacity >= spec.capacity and spec2.cell_capacity >= spec.cell_capacity
     assert spec2.capacity >= 1.5 * int(np.max(nl.count)) or spec2.capacity == 9 * spec2.cell_capacity
     assert spec2.cell_capacity >= 1.5 * int(nl.max_cell) or spec2.cell_capacity == spec.cell_capacity
     nl2 = build_jit(spec2, xj, aj)
     assert not bool(nl2.overflow)
     assert rows_as_sets(nl2, N) == ref
-    assert grow(spec2, nl2) == spec2  # no overflow: unchanged
+    assert not bool(overflows(spec2, demand_of(nl2)))
+    assert grow(spec2, demand_of(nl2)) == spec2  # no overflow: unchanged
 
 
 def test_grow_reads_only_counts():
-    """grow works from count / max_cell alone (idx and overflow None), with any leading axes."""
+    """grow works from a Demand's counts alone (no list), with any leading axes (maxima taken)."""
     spec = NeighborSpec(2, 0.1, (0.0, 0.0), (4, 4), 0.1, cell_capacity=10, capacity=20)
-    nl = NeighborList(None, np.array([[3, 25], [7, 1]]), np.array([4, 9]), None)
-    g = grow(spec, nl, factor=2.0)
+    z = np.zeros(2, int)
+    g = grow(spec, Demand(np.array([[3, 25], [7, 1]]), np.array([4, 9]), z, z, z), factor=2.0)
     assert g.capacity >= 50 and g.cell_capacity >= 18  # both grown when either overflows
-    nl = NeighborList(None, np.array([5, 8]), np.array([2, 12]), None)
-    g = grow(spec, nl, factor=1.5)
+    g = grow(spec, Demand(np.array([5, 8]), np.array([2, 12]), z, z, z), factor=1.5)
     assert g.cell_capacity >= 18 and g.capacity == 20
-    assert grow(spec, NeighborList(None, np.array([20]), np.array(10), None)) == spec
+    assert grow(spec, Demand(np.array([20]), np.array(10), 0, 0, 0)) == spec
+
+
+# a spec with every buffer: a short section of 12 and a far one of 18 slots, cells of 10, 15
+# compacted pressure-matrix columns; and one without a short list
+FULL_SPEC = NeighborSpec(dim=2, cutoff=0.1, lo=(0.0, 0.0), n_cells=(4, 4), cell_size=0.1, cell_capacity=10,
+                         capacity=30, short_cutoff=0.05, short_capacity=12, lap_capacity=15)
+PLAIN_SPEC = FULL_SPEC._replace(short_cutoff=0.0, short_capacity=0)
+# well within every buffer, also after grow's head-room (1.5 times what was seen)
+LOW = Demand(neighbors=15, cell=5, short=6, far=9, lap=8)
+# capacities of a spec, by the Demand field that is tested against each
+def _sizes(spec):
+    out = {"cell": spec.cell_capacity, "lap": spec.lap_capacity}
+    if spec.short_capacity:
+        out.update(short=spec.short_capacity, far=spec.capacity - spec.short_capacity)
+    else:
+        out.update(neighbors=spec.capacity)
+    return out
+
+
+@pytest.mark.parametrize("spec", [FULL_SPEC, PLAIN_SPEC], ids=["short", "plain"])
+def test_overflows_each_capacity_alone(spec):
+    """overflows is true as soon as one buffer is exceeded, whichever alone, and false while every
+    count is within its capacity (equal to it included); elementwise over leading axes."""
+    at_capacity = LOW._replace(**_sizes(spec))
+    assert not bool(overflows(spec, LOW)) and not bool(overflows(spec, at_capacity))
+    for field, cap in _sizes(spec).items():
+        assert bool(overflows(spec, at_capacity._replace(**{field: cap + 1}))), field
+        assert bool(overflows(spec, LOW._replace(**{field: cap + 1}))), field
+    # not tested where the spec has no such buffer
+    if spec.short_capacity:
+        assert not bool(overflows(spec, LOW._replace(neighbors=10 * spec.capacity)))
+    else:
+        assert not bool(overflows(spec, LOW._replace(short=10 * spec.capacity, far=10 * spec.capacity)))
+    assert not bool(overflows(spec._replace(lap_capacity=0), LOW._replace(lap=10**6)))
+    # leading axes (steps, members): one flag per entry, numpy and jnp alike
+    d = Demand(*(np.array([getattr(LOW, f), getattr(LOW, f), getattr(LOW, f)]) for f in Demand._fields))
+    d = d._replace(cell=np.array([5, 11, 5]), lap=np.array([8, 8, 16]))
+    np.testing.assert_array_equal(overflows(spec, d), [False, True, True])
+    np.testing.assert_array_equal(np.asarray(overflows(spec, Demand(*map(jnp.asarray, d)))), [False, True, True])
+
+
+@pytest.mark.parametrize("spec", [FULL_SPEC, PLAIN_SPEC], ids=["short", "plain"])
+def test_grow_grows_the_exceeded_capacities(spec):
+    """grow(spec, demand) enlarges exactly the buffers the demand exceeds (to factor times the
+    count seen), leaves the others as they are, and the grown spec no longer overflows for that
+    demand; a cell overflow also grows the sections (their counts from overflowed cells are
+    underestimates, scaled by cell / cell_capacity); without overflow the spec is returned as is."""
+    assert grow(spec, LOW) == spec
+    before = _sizes(spec)
+    for field, cap in before.items():
+        d = LOW._replace(**{field: 2 * cap})
+        g = grow(spec, d)
+        after = _sizes(g)
+        assert not bool(overflows(g, d)), (field, g)
+        assert after[field] >= 1.5 * 2 * cap, (field, after)
+        others = {k: v for k, v in after.items() if k != field}
+        if field == "cell":  # the sections grow too (never shrink), the matrix columns do not
+            assert all(after[k] >= before[k] for k in others) and after["lap"] == before["lap"]
+            assert any(after[k] > before[k] for k in others if k != "lap")
+        else:
+            assert others == {k: v for k, v in before.items() if k != field}, (field, before, after)
+        assert g.short_cutoff == spec.short_cutoff and g.n_cells == spec.n_cells
+    # several exceeded at once: each of them grown, the rest kept
+    d = LOW._replace(lap=40, **({"far": 30} if spec.short_capacity else {"neighbors": 45}))
+    g = grow(spec, d, factor=2.0)
+    assert not bool(overflows(g, d)) and g.lap_capacity >= 80 and g.cell_capacity == spec.cell_capacity
+    if spec.short_capacity:
+        assert g.short_capacity == spec.short_capacity and g.capacity - g.short_capacity >= 60
+    else:
+        assert g.capacity >= 90
+
+
+@pytest.mark.parametrize("short_cutoff", [0.0, 0.055])
+def test_demand_of_is_the_lists_maxima(short_cutoff):
+    """demand_of(nl, lap) holds the list's largest count, cell occupancy, short and far section
+    counts (short 0 and far the whole count without a short list) and the given lap; overflows of
+    it is the list's own overflow flag, for a list that fits and one that does not."""
+    x, active = make_config(2, seed=30)
+    xj, aj = jnp.asarray(x), jnp.asarray(active)
+    spec = allocate(x, active, CUTOFF[2], BOX[0][2], BOX[1][2], short_cutoff=short_cutoff)
+    assert bool(spec.short_capacity) == (short_cutoff > 0)
+    ref, ref_s = brute_force(x, active, CUTOFF[2]), brute_force(x, active, short_cutoff)
+    count = np.array([len(r) for r in ref])
+    near = np.array([len(r) for r in ref_s]) if short_cutoff else np.zeros_like(count)
+    nl = build_jit(spec, xj, aj)
+    d = demand_of(nl, lap=7)
+    assert isinstance(d, Demand)
+    assert int(d.neighbors) == count.max() and int(d.cell) == int(nl.max_cell) > 1
+    assert int(d.short) == near.max() and int(d.far) == (count - near).max() and int(d.lap) == 7
+    assert int(demand_of(nl).lap) == 0
+    assert not bool(nl.overflow) and not bool(overflows(spec, demand_of(nl)))
+    small = spec._replace(capacity=spec.short_capacity + 2) if short_cutoff else spec._replace(capacity=2)
+    nl2 = build_jit(small, xj, aj)
+    assert bool(nl2.overflow) and bool(overflows(small, demand_of(nl2)))
+    np.testing.assert_array_equal(np.asarray(nl2.count), count)  # counts stay exact past the capacity
 
 
 def test_vmap_batch():
@@ -155,7 +252,8 @@ def test_vmap_batch():
         assert rows_as_sets(one, N) == brute_force(x, active, CUTOFF[2])
     small = build_vmap(big._replace(capacity=2), xb, ab)
     assert bool(np.all(small.overflow))
-    assert grow(big._replace(capacity=2), small).capacity >= 1.5 * int(np.max(small.count))
+    assert bool(np.all(overflows(big._replace(capacity=2), demand_of(small))))
+    assert grow(big._replace(capacity=2), demand_of(small)).capacity >= 1.5 * int(np.max(small.count))
 
 
 def test_inactive_particles():
@@ -192,7 +290,7 @@ def test_small_grid_edges_and_clipping(seed, spread):
 def test_short_list_matches_brute_force(dim):
     """With a short list the first short_capacity slots of each row hold exactly the neighbours
     closer than short_cutoff (brute force), the others the rest of the cutoff's; a short section
-    below the true count sets overflow and grow() sizes it from short_max."""
+    below the true count sets overflow and grow() sizes it from the list's demand (demand_of)."""
     from mpsjax.neighbors import short
 
     x, active = make_config(dim, seed=10 + dim)
@@ -210,7 +308,7 @@ def test_short_list_matches_brute_force(dim):
     small = spec._replace(short_capacity=2)
     nl2 = build_jit(small, xj, jnp.asarray(active))
     assert bool(nl2.overflow) and int(nl2.near.max()) > 2
-    grown = grow(small, nl2, short_max=nl2.near, far_max=nl2.count - nl2.near)
+    grown = grow(small, demand_of(nl2))
     assert grown.short_capacity >= int(nl2.near.max())
     assert grown.capacity - grown.short_capacity >= int((nl2.count - nl2.near).max())
     assert not bool(build_jit(grown, xj, jnp.asarray(active)).overflow)

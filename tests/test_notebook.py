@@ -21,4 +21,4 @@ def test_baffle_design_notebook_runs(monkeypatch):
     assert ns["opt"]["best"] is not None and ns["opt"]["cost_forward_runs"] == 2 * 2 * 2 * 2
     assert all(m["status"] == "ok" for m in ns["res"]["members"])
     assert len({round(v, 6) for _, _, v in ns["live"]}) == len(ns["live"])  # every height and seed its own value
-    assert ns["r"]["stderr"] is not None and ns["r"]["status"] == "ok"
+    assert ns["r"].stderr is not None and ns["r"].status == "ok"  # an estimators.Estimate

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mpsjax import config, objectives, sweep
+from mpsjax import config, objectives
 from mpsjax.config import ConfigError
 
 from scenes import SMALL_TANK
@@ -43,6 +43,23 @@ def test_parse_and_window_errors():
         objectives.window_of(cfg, (0.5, 0.1))
 
 
+def test_parse_checks_window_and_temperature_once():
+    """The Objective carries its window and temperature, checked when it is parsed (the edge), so
+    that evaluate and evaluate_rows take none: a window outside the run and a temperature that is
+    not a finite number > 0 are ConfigErrors naming --window / --temperature."""
+    cfg = config.loads(SMALL_TANK + '[[probes]]\nname = "P1"\nposition = [0.0, 0.05]\n')
+    end = cfg.run.end_time
+    obj = objectives.parse(cfg, "peak:P1", window=(0, end / 2), temperature=np.float32(20.0))
+    assert obj.window == (0.0, end / 2) and obj.temperature == 20.0 and isinstance(obj.temperature, float)
+    assert objectives.parse(cfg, "peak:P1").window is None
+    for w in ((0.0, 2 * end), (end / 2, end / 4), (-1.0, end / 2)):
+        with pytest.raises(ConfigError, match="--window"):
+            objectives.parse(cfg, "peak:P1", window=w)
+    for t in (0.0, -5.0, float("nan"), float("inf"), True, "50"):
+        with pytest.raises(ConfigError, match="--temperature"):
+            objectives.parse(cfg, "peak:P1", temperature=t)
+
+
 def test_cyclepeak_and_combined_are_means_of_cycle_maxima():
     """Reference: the definitions. A synthetic P1 row series with one known maximum per forcing cycle
     (T = 2 pi / omega): cyclepeak -> the mean of the maxima of the whole cycles after SKIP_CYCLES
@@ -61,9 +78,9 @@ def test_cyclepeak_and_combined_are_means_of_cycle_maxima():
     cyc = objectives.cycles(cfg, objectives.window_of(cfg, None, objectives.parse(cfg, "cyclepeak:P1")))
     assert [round(a / T) for a, _ in cyc] == [2, 3, 4, 5]  # 6.37 cycles in 10 s; the first 2 left out
     want = np.mean([r[(t >= a) & (t < b)].max() for a, b in cyc for r in [p1]])
-    got = float(objectives.evaluate_rows(objectives.parse(cfg, "cyclepeak:P1"), cfg, rows, t, temperature=0.01))
+    got = float(objectives.evaluate_rows(objectives.parse(cfg, "cyclepeak:P1", temperature=0.01), cfg, rows, t))
     assert got == pytest.approx(want, abs=0.5) and want == pytest.approx(np.mean(peaks[2:6]), rel=5e-3)
-    comb = float(objectives.evaluate_rows(objectives.parse(cfg, "combined:2*P1+P2"), cfg, rows, t, temperature=0.01))
+    comb = float(objectives.evaluate_rows(objectives.parse(cfg, "combined:2*P1+P2", temperature=0.01), cfg, rows, t))
     assert comb == pytest.approx(2.5 * want, abs=1.5)
     with pytest.raises(ConfigError, match="--window.*whole forcing cycle"):
         objectives.window_of(cfg, (0.1, 1.0), objectives.parse(cfg, "cyclepeak:P1"))

@@ -236,21 +236,35 @@ def test_plotting_imports_no_jax(tmp_path):
     assert r.stdout.split() == ["2", "1"]
 
 
-def test_pose_np_matches_motion():
-    # plot's host pose of the outlines agrees with mpsjax.motion.pose (the solver's)
+def test_plot_pose_matches_motion_in_jax():
+    # the outlines plot draws (mpsjax.motion's pose on its NumPy path, no JAX) agree with
+    # mpsjax.motion evaluated with jax.numpy, as the solver moves the tank (problem.motion_params)
+    import jax
     import jax.numpy as jnp
 
-    from mpsjax import config, motion, simulate
-    cfg = config.loads(CONFIG.format(dim=2, height=0.1)).with_overrides(
-        {"motion.kind": "roll_sway", "motion.sway_amplitude": 0.05, "motion.roll_phase": 30.0,
-         "motion.sway_phase": -45.0, "motion.ramp_time": 0.5, "motion.duration": 3.0,
-         "motion.center": [0.3, 0.2]})
+    from mpsjax import config, motion, problem
+    over = {"motion.kind": "roll_sway", "motion.sway_amplitude": 0.05, "motion.roll_phase": 30.0,
+            "motion.sway_phase": -45.0, "motion.ramp_time": 0.5, "motion.duration": 3.0}
+    cfg = config.loads(CONFIG.format(dim=2, height=0.1)).with_overrides({**over, "motion.center": [0.3, 0.2]})
+    cfg3 = config.loads(CONFIG.format(dim=3, height=0.1)).with_overrides({**over, "motion.center": [0.3, 0.1, 0.2]})
     pts = np.array([[0.0, 0.0], [0.92, 0.0], [0.92, 0.62], [0.1, 0.3]])
-    mp = simulate.motion_params(cfg)
+    pts3 = np.c_[pts[:, 0], np.full(len(pts), 0.17), pts[:, 1]]  # the same points at some width y
+    mp, mp3 = problem.motion_params(cfg), problem.motion_params(cfg3)
+    for a, b in zip(motion.params_of(cfg), mp):  # NumPy and jnp parameters of the config agree
+        assert isinstance(a, np.ndarray) and isinstance(b, jax.Array)
+        np.testing.assert_array_equal(a, np.asarray(b))
     for t in (-0.1, 0.0, 0.2, 0.7, 1.9, 2.8, 3.5):
+        got = plot._pose(pts, t, cfg)
+        assert isinstance(got, np.ndarray) and not isinstance(got, jax.Array)  # drawn without JAX
         want = np.asarray(motion.pose(jnp.asarray(pts), jnp.asarray(t, jnp.float64), mp))
-        np.testing.assert_allclose(plot._pose_np(pts, t, cfg), want, atol=1e-12)
+        np.testing.assert_allclose(got, want, atol=1e-12)
+        tank = plot.outlines(cfg, t)[0]
+        np.testing.assert_allclose(tank[:3], want[:3], atol=1e-12)  # the drawn tank corners
+        # 3-D: the (x, vertical) plane of the solver's pose about the 3-D centre
+        want3 = np.asarray(motion.pose(jnp.asarray(pts3), jnp.asarray(t, jnp.float64), mp3))
+        np.testing.assert_allclose(plot._pose(pts, t, cfg3), want3[:, [0, 2]], atol=1e-12)
+    assert abs(float(motion.angles(jnp.asarray(1.9), mp)[0])) > 0.1  # the check is not of a tank at rest
     still = config.loads(CONFIG.format(dim=2, height=0.1)).with_overrides({"motion.kind": "none"})
-    np.testing.assert_array_equal(plot._pose_np(pts, 1.0, still), pts)
+    np.testing.assert_array_equal(plot._pose(pts, 1.0, still), pts)
     assert plot.motion_title(cfg).startswith("roll 8° (phase 30°) + sway 0.05 m (phase -45°) at ω = 4 rad/s")
     assert len(plot.outlines(cfg, 1.0)) == 2  # the tank and the baffle

@@ -7,25 +7,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mpsjax import config, operators as ops, ppe, scene, simulate
-from mpsjax.step import free_surface
-from scenes import SMALL_TANK as SMALL
-
-
-def _system(scale=1.0):
-    cfg = config.loads(SMALL)
-    st, params, consts, sc = simulate.split(cfg)
-    state = simulate.init_state(st, consts)
-    kind = consts.kind
-    pos = consts.rest * scale
-    pr = ops.pairs(pos, state.nbr.idx, st.re_nd, st.re_lap)
-    fluid, wall = kind == scene.FLUID, kind == scene.WALL
-    n = ops.number_density(pr)
-    surf = free_surface(ops.surface_vector(pr, 2, st.ref.n0_nd), n, fluid, wall, st)
-    unknown = (fluid | wall) & ~surf
-    kj = ops.gather(kind, pr.j)
-    fw = (((kj == scene.FLUID) | (kj == scene.WALL)) & pr.valid).astype(pos.dtype)
-    return st, pr, unknown, fw
+from mpsjax import config, ppe, problem, scene
+from scenes import SMALL_TANK as SMALL, pressure_gradient_and_fd as gradient_and_fd, pressure_system as _system
 
 
 def test_pcg_matches_dense_solve():
@@ -47,34 +30,6 @@ def test_pcg_matches_dense_solve():
     assert int(info2.iterations) <= 2
 
 
-def gradient_and_fd(precond_of=None):
-    """d/dtheta of sum(c * P(theta)), theta in the source, the diagonal and the particle positions
-    (through the kernel weights): (the jax.grad value, a function theta -> loss, its central
-    difference). precond_of(st, pos, pr, unknown, diag, off) gives the preconditioner (default:
-    the Jacobi diagonal)."""
-    st0, pr0, unknown, fw = _system()
-    n = unknown.shape[0]
-    rng = np.random.default_rng(1)
-    b0 = jnp.where(unknown, jnp.asarray(rng.normal(size=n)) * 1e5, 0.0)
-    c = jnp.asarray(rng.normal(size=n))
-    cfg = config.loads(SMALL)
-    st, params, consts, _ = simulate.split(cfg)
-    idx = simulate.init_state(st, consts).nbr.idx
-
-    def loss(theta):
-        pos = consts.rest * (1.0 + 0.01 * theta)
-        pr = ops.pairs(pos, idx, st.re_nd, st.re_lap)
-        off, diag = ppe.operator_weights(pr, unknown, fw, st.ref.lap_coef, 1e3 * theta**2)
-        matvec = ppe.matvec_of(pr.j, unknown, off, diag)
-        prec = diag if precond_of is None else precond_of(st, pos, pr, unknown, diag, off)
-        p, _ = ppe.solve(matvec, b0 * (1.0 + theta), jnp.zeros(n), prec, 1e-13, 5000)
-        return jnp.sum(c * p)
-
-    theta, h = 0.3, 1e-4
-    fd = (float(loss(theta + h)) - float(loss(theta - h))) / (2 * h)
-    return float(jax.grad(loss)(theta)), loss, fd
-
-
 def test_gradient_through_solve_matches_finite_differences():
     """d/dtheta of sum(c * P(theta)), with theta in the source, the diagonal and the particle
     positions (through the kernel weights), from the adjoint solve equals central differences."""
@@ -89,7 +44,7 @@ def test_restricted_rows_solve_the_same_system():
     left out) gives the full system's solution (reference: the dense solve of the full matrix)."""
     st, pr, unknown, fw = _system()
     cfg = config.loads(SMALL)
-    consts = simulate.split(cfg)[2]
+    consts = problem.split(cfg)[2]
     rows = consts.rows
     kind = np.asarray(consts.kind)
     assert set(kind[np.asarray(rows)]) <= {scene.FLUID, scene.WALL}

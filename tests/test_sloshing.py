@@ -18,39 +18,28 @@ quasi-static tilt rho g theta0 L / 2 = 79 Pa at the wall).
 The amplitude checks cannot tell a free surface that never moves: at omega = 2 the quasi-static tilt
 alone is within 4 % of the linear solution.  The complex-harmonic checks (``*_dynamic_part_*``)
 compare amplitude and phase, and the part that the tilt does not explain, with theory at the point
-the probe really samples (about 1.13 l0 from the wall: see ``_sampled_point``), on half the
-difference of a probe and its mirror on the far wall (``MIRROR``): linear roll and sway theory is odd
-in x - L/2, so that difference keeps all of it and drops the common slow drift of the mean pressure
-while the relaxed start settles (+20 Pa over the first second at P1, which biases a fit over one
-forcing period).  Two short runs, a 5 mm sway and a roll plus sway, check sway against theory.
+the probe really samples (about 1.13 l0 from the wall: ``mpsjax.theory.sampled_point``), on half
+the difference of a probe and its mirror on the far wall (``theory.ROLL_CHECK_MIRRORS``): linear
+roll and sway theory is odd in x - L/2, so that difference keeps all of it and drops the common
+slow drift of the mean pressure while the relaxed start settles (+20 Pa over the first second at
+P1, which biases a fit over one forcing period).  Two short runs, a 5 mm sway and a roll plus
+sway, check sway against theory.  The scene and the fit are mpsjax.theory's
+(``roll_check_config``, ``forced_phasors``); experiments/roll_regularisers.py runs them under
+other solver settings.
 """
 import math
-import os
 
 import numpy as np
 import pytest
 
-from mpsjax import analysis, config, kernels, scene, simulate, theory
+from mpsjax import analysis, scene, simulate, theory
 from mpsjax.io import read_series
 
-L0, DT = 0.023, 1e-3
-# the bundled still-water scene (reference tank, P1 and P2, 0.2 s relaxed start, 5 ms rows) rolled
-BASE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "hydrostatic.toml")
-ROLL = {"motion.kind": "roll", "motion.roll_amplitude": 1.0, "motion.ramp_time": 0.5, "run.progress": False,
-        "solver.precision": "float64", "solver.cg_tol": 1e-8}  # validated in float64 (the bundled scene is float32)
-PROBES = {"P1": (0.0, 0.06), "P2": (0.0, 0.25)}
-# each probe's mirror on the far wall x = L (configs/hydrostatic.toml: L = 0.92 m)
-MIRROR = {"P1": "P1R", "P2": "P2R"}
-MIRRORS = {k: v for i, (p, q) in enumerate(PROBES.items())
-           for k, v in ((f"probes.{2 + i}.name", MIRROR[p]), (f"probes.{2 + i}.position", [0.92, q[1]]))}
+PROBES = theory.ROLL_CHECK_PROBES
 
 
 def _run(tmp_path, omega, forced, free, extra=None):
-    over = {**ROLL, **MIRRORS, "l0": L0, "solver.dt": DT, "motion.frequency": omega,
-            "run.end_time": round((forced + free) / 0.005) * 0.005, **(extra or {})}
-    if free > 0:
-        over["motion.duration"] = forced
-    cfg = config.load(BASE, over)
+    cfg = theory.roll_check_config(omega, forced, free, extra)  # validated in float64 (the bundled scene is float32)
     s = simulate.run(cfg, str(tmp_path))
     assert s["status"] == "ok" and s["escaped_particles"] == 0, s["message"]
     d = read_series(str(tmp_path / "series.csv"))
@@ -64,72 +53,6 @@ def _theory_amp(cfg, omega, point):
                                     center_z=cfg.tank.height / 2)[1]
 
 
-def _odd(d, p):
-    """Half the difference of probe p and its mirror on the far wall, Pa: the part of the wall
-    pressure that is odd in x - L/2 (all of linear theory's response to roll about the centre and
-    to sway; the hydrostatic mean is even)."""
-    return 0.5 * (d[p] - d[MIRROR[p]])
-
-
-def _phasor(t, y, omega, w1):
-    """Complex amplitude A e^{i phase} of y ~ c + A sin(omega t + phase) + (a free oscillation at
-    w1), the convention of theory.pressure_harmonic."""
-    f = analysis.fit_harmonics(t, y, [omega, w1])
-    return f["amplitude"][0] * np.exp(1j * f["phase"][0])
-
-
-def _sampled_point(cfg, q):
-    """(x, z), m: where a left-wall probe at height q[-1] reads.  It averages the particle
-    pressures with the kernel around a point probe.offset l0 inside the wall, and a normalised
-    kernel average of a pressure linear in x (the tilt gradient rho g theta: 3.9 Pa per l0 here)
-    is the pressure at the weights' centroid: 1.13 l0 from the wall on the lattice at l0 = 0.023
-    (theory at the wall itself is about 4 Pa higher: 5 % at omega = 2, 3-4 % at omega = 4)."""
-    sites = scene.fluid_sites(cfg)
-    s = np.array([cfg.probe.offset * cfg.l0, q[-1]])
-    w = kernels.weight_np(np.linalg.norm(sites - s, axis=1), cfg.probe.radius * cfg.l0)
-    return float(w @ sites[:, 0] / w.sum()), q[-1]
-
-
-def _amplitudes(cfg):
-    """(roll rad, sway m) of the config's motion."""
-    m = cfg.motion
-    return (math.radians(m.roll_amplitude) if m.kind in ("roll", "roll_sway") else 0.0,
-            m.sway_amplitude if m.kind in ("sway", "roll_sway") else 0.0)
-
-
-def _theory_hat(cfg, q):
-    """Complex amplitude (Pa) of the steady linear pressure at tank-frame point q (theory)."""
-    m = cfg.motion
-    roll, sway = _amplitudes(cfg)
-    _, amp, ph = theory.pressure_harmonic(q, length=cfg.tank.length, depth=scene.still_water_depth(cfg),
-                                          omega=m.frequency, roll_amplitude=roll, sway_amplitude=sway,
-                                          roll_phase=math.radians(m.roll_phase), sway_phase=math.radians(m.sway_phase),
-                                          center_z=cfg.tank.height / 2, rho=cfg.fluid.density, g=cfg.fluid.gravity)
-    return amp * np.exp(1j * ph)
-
-
-def _tilt_hat(cfg, q):
-    """Complex amplitude (Pa) of theory's quasi-static tilt term -rho g theta(t) (x_p - x_c): what a
-    free surface that stays flat in the inertial frame (never moves) gives at q."""
-    roll, _ = _amplitudes(cfg)
-    return (-cfg.fluid.density * cfg.fluid.gravity * roll * (q[0] - cfg.tank.length / 2)
-            * np.exp(1j * math.radians(cfg.motion.roll_phase)))
-
-
-def _forced_phasors(cfg, d, w1):
-    """{probe: (simulated, theory, tilt) complex amplitudes at the forcing frequency}: the odd
-    part fitted with the free mode at w1 over the forced window (after the ramp in, before any
-    ramp out), theory and its tilt term at the sampled point."""
-    m, t = cfg.motion, d["time"]
-    end = m.duration - m.ramp_time if m.duration > 0 else np.inf
-    win = (t > m.ramp_time) & (t < end)
-    out = {}
-    for p, q in PROBES.items():
-        qs = _sampled_point(cfg, q)
-        out[p] = (_phasor(t[win], _odd(d, p)[win], m.frequency, w1), _theory_hat(cfg, qs), _tilt_hat(cfg, qs))
-    return out
-
-
 @pytest.fixture(scope="module")
 def roll4(tmp_path_factory):
     w1 = theory.natural_frequency(1, 0.92, 0.299)
@@ -139,15 +62,6 @@ def roll4(tmp_path_factory):
 @pytest.fixture(scope="module")
 def roll2(tmp_path_factory):
     return _run(tmp_path_factory.mktemp("roll2"), 2.0, 3.2, 0.0)
-
-
-def _simulated_w1(roll4):
-    """The scene's simulated first natural frequency, rad/s: roll4's free oscillation (odd part
-    of P1; 5.176 rad/s measured, theory 5.080).  The sway runs use it for their free mode."""
-    cfg, d = roll4
-    w1 = theory.natural_frequency(1, cfg.tank.length, scene.still_water_depth(cfg), cfg.fluid.gravity)
-    free = d["time"] > cfg.motion.duration + 0.3
-    return analysis.dominant_frequency(d["time"][free], _odd(d, "P1")[free], lo=0.6 * w1, hi=1.4 * w1)
 
 
 def test_natural_frequency_from_free_oscillation(roll4):
@@ -190,7 +104,7 @@ def test_forced_roll_amplitude_at_omega_2(roll2):
     cfg, d = roll2
     h = scene.still_water_depth(cfg)
     w1 = theory.natural_frequency(1, cfg.tank.length, h, cfg.fluid.gravity)
-    for p, (sim, th, _) in _forced_phasors(cfg, d, w1).items():
+    for p, (sim, th, _) in theory.forced_phasors(cfg, d, w1).items():
         assert abs(abs(sim) / abs(th) - 1) < 0.10, (p, abs(sim), abs(th))
 
 
@@ -211,7 +125,7 @@ def test_forced_roll_dynamic_part_at_omega_4(roll4):
     phase -0.012 rad), P2 95.9 - 2.1i Pa (10 %, -0.022 rad); DPC at lambda 0.2 fails (26 %:
     experiments/roll_regularisers.py)."""
     cfg, d = roll4
-    for p, (sim, th, tilt) in _forced_phasors(cfg, d, _simulated_w1(roll4)).items():
+    for p, (sim, th, tilt) in theory.forced_phasors(cfg, d, theory.simulated_natural_frequency(*roll4)).items():
         tol = 0.25 * abs(th - tilt)
         assert tol < 0.10 * abs(th)  # a 10 % amplitude error fails
         assert abs(sim - th) < tol, (p, sim, th, tilt)
@@ -231,7 +145,7 @@ def test_forced_roll_dynamic_part_at_omega_2(roll2):
     free surface's motion is checked by P1 here and by both probes at omega = 4."""
     cfg, d = roll2
     w1 = theory.natural_frequency(1, cfg.tank.length, scene.still_water_depth(cfg), cfg.fluid.gravity)
-    ph = _forced_phasors(cfg, d, w1)
+    ph = theory.forced_phasors(cfg, d, w1)
     sim, th, tilt = ph["P1"]
     tol = 0.5 * abs(th - tilt)
     assert tol < 0.10 * abs(th)  # a 10 % amplitude error fails
@@ -266,6 +180,6 @@ def test_forced_sway_against_theory(kind, extra, roll4, tmp_path):
     sway either way, roll_sway when it is low; 10 % high lands roll_sway at +5 %)."""
     cfg, d = _run(tmp_path, 4.0, 3.0, 0.0, extra)
     phase_tol = {"sway": 0.25, "roll_sway": 0.15}[kind]
-    for p, (sim, th, _) in _forced_phasors(cfg, d, _simulated_w1(roll4)).items():
+    for p, (sim, th, _) in theory.forced_phasors(cfg, d, theory.simulated_natural_frequency(*roll4)).items():
         assert abs(abs(sim) / abs(th) - 1) < 0.08, (p, abs(sim), abs(th))
         assert abs(np.angle(sim / th)) < phase_tol, (p, np.angle(sim), np.angle(th))

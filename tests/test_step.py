@@ -1,86 +1,30 @@
-"""The step's stages on hand-made particle sets (mpsjax.step)."""
+"""mpsjax.step: the step is a chain of named stage functions; its particle classes."""
+import re
+
+import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
-from mpsjax import operators as ops
-from mpsjax.step import dynamic_collision
+from mpsjax import config, problem, step
+from mpsjax.scene import DUMMY, FLUID, INACTIVE, WALL
 
-L0, DT, RHO = 0.01, 5e-4, 1000.0
-
-
-def _pair(d, v, solid=False, p=(1000.0, 1000.0)):
-    """Two particles on the x axis, d apart (m), the second moving at v (m/s) along x; the first is
-    fluid, the second fluid or solid.  Returns the stage's (u, r) and its inputs."""
-    r = jnp.array([[0.0, 0.0], [d, 0.0]])
-    u = jnp.array([[0.0, 0.0], [v, 0.0]])
-    idx = jnp.array([[1], [0]])
-    pr = ops.pairs(r, idx, 2.1 * L0, 2.1 * L0)
-    fluid = jnp.array([True, not solid])
-    solid_j = jnp.array([[solid], [False]])
-    return dynamic_collision(pr, u, r, jnp.asarray(p), fluid, solid_j, L0, 0.2, 0.0, RHO, DT), (r, u)
+STAGES = ("explicit", "solids", "neighbours", "surface", "source", "pressure_equation", "pressure_solve",
+          "correction", "regulariser", "observables")
 
 
-def test_dpc_conserves_momentum_and_separates():
-    """Dynamic particle collision (Jandaghian et al. 2021): an approaching fluid pair at 0.7 l0 loses
-    min(chi, 1) of its normal relative velocity (chi = sqrt(l0/d - 1) = 0.655), shared equally, so
-    the total momentum is unchanged (Newton's third law); a separating pair at 0.8 l0 at 1 kPa each
-    is pushed apart by dt/rho chi min(0.2 (P_i + P_j), 0.2 max P) / d (chi = 0.5; the cap, 200 Pa,
-    acts): 0.00625 m/s each; pairs at l0 or
-    beyond feel nothing (the lattice at rest stays at rest)."""
-    (u, r), (r0, u0) = _pair(0.7 * L0, -0.1)
-    chi = np.sqrt(1 / 0.7 - 1)
-    np.testing.assert_allclose(np.sum(u, axis=0), np.sum(u0, axis=0), atol=1e-15)
-    np.testing.assert_allclose(u[0, 0], -0.5 * chi * 0.1, rtol=1e-12)
-    np.testing.assert_allclose(r - r0, DT * (u - u0), atol=1e-15)
-    (u, _), _ = _pair(0.8 * L0, +0.01)
-    kick = DT / RHO * 0.5 * min(0.2 * 2000.0, 0.2 * 1000.0) / (0.8 * L0)
-    np.testing.assert_allclose(u[:, 0], [-kick, 0.01 + kick], rtol=1e-12)
-    (u, _), (_, u0) = _pair(1.0 * L0, -0.1)
-    np.testing.assert_allclose(u, u0, atol=1e-15)
+def test_masks_of_classes():
+    m = step.masks_of(jnp.array([FLUID, WALL, DUMMY, INACTIVE]))
+    np.testing.assert_array_equal(np.asarray(m.fluid), [1, 0, 0, 0])
+    np.testing.assert_array_equal(np.asarray(m.solid), [0, 1, 1, 0])
+    np.testing.assert_array_equal(np.asarray(m.active), [1, 1, 1, 0])
 
 
-def test_dpc_wall_takes_nothing():
-    """A fluid particle approaching a wall particle (infinitely heavy) at 0.5 l0 (chi = 1) loses all
-    of its normal approach velocity, and the background pressure then pushes it off."""
-    (u, _), _ = _pair(0.5 * L0, -0.2, solid=True, p=(0.0, 0.0))
-    # the wall moves at -0.2 towards the fluid particle at rest: the particle takes the wall's speed
-    assert u[0, 0] == pytest.approx(-0.2, rel=1e-12)
-    assert u[1, 0] == pytest.approx(-0.2)  # solids are not changed by the stage
-
-
-def test_surface_value_hydrostatic_half_spacing():
-    """solver.surface_pressure = 'hydrostatic': a free-surface fluid particle under a level surface
-    (outward normal up) gets rho g l0/2, the hydrostatic pressure of the half spacing between its
-    centre and the surface of the volume it stands for (Pa); a tilted surface n_z of that, a
-    downward-facing one and a splash (n* < 0.5 n0) 0; 'zero' gives None (P = 0 on the centres)."""
-    from mpsjax import config, problem
-    from mpsjax.step import surface_value
-
-    cfg = config.loads("[tank]\nlength = 0.2\nheight = 0.2\nfill_depth = 0.1\n[solver]\nsurface_pressure = 'hydrostatic'\n",
-                       {"l0": L0})
-    st = problem.build(cfg).static
-    n0 = st.ref.n0_nd
-    fvec = jnp.array([[0.0, 1.0], [0.6, 0.8], [0.0, -1.0], [0.0, 1.0], [0.0, 1.0]])
-    n_star = jnp.array([0.9, 0.9, 0.9, 0.4, 0.9]) * n0
-    surf = jnp.array([True, True, True, True, False])
-    v = surface_value(fvec, n_star, surf, RHO, 9.81, st)
-    np.testing.assert_allclose(v, [RHO * 9.81 * L0 / 2, 0.8 * RHO * 9.81 * L0 / 2, 0.0, 0.0, 0.0], rtol=1e-12)
-    assert surface_value(fvec, n_star, surf, RHO, 9.81, st._replace(surface_pressure="zero")) is None
-
-
-def test_dpc_tangents_finite():
-    """Forward-mode tangents through the DPC stage are finite for pairs inside and beyond its reach
-    (the kernel's square root is guarded: sqrt'(0) would give 0 * inf = NaN beyond l0)."""
-    import jax
-
-    for d in (0.7 * L0, 1.5 * L0):
-        def f(x):
-            r = jnp.array([[0.0, 0.0], [x, 0.0]])
-            u = jnp.array([[0.0, 0.0], [-0.1, 0.0]])
-            pr = ops.pairs(r, jnp.array([[1], [0]]), 2.1 * L0, 2.1 * L0)
-            out = dynamic_collision(pr, u, r, jnp.array([1000.0, 1000.0]), jnp.array([True, True]),
-                                    jnp.array([[False], [False]]), L0, 0.2, 0.0, RHO, DT)
-            return out[0]
-        _, tan = jax.jvp(f, (jnp.asarray(d),), (jnp.asarray(1.0),))
-        assert np.all(np.isfinite(tan)), (d, tan)
+def test_step_is_the_named_stages():
+    """make_step chains the stage functions under jax.named_call, so a profile and the compiled
+    program's locations name each stage (lowered only, no compilation)."""
+    cfg = config.loads("[tank]\nlength = 0.2\nheight = 0.2\nfill_depth = 0.1\n", {"l0": 0.02})
+    prob = problem.build(cfg)
+    state = problem.init_state(prob.static, prob.consts, prob.params)
+    text = jax.jit(step.make_step(prob.static)).lower(state, prob.params, prob.consts).as_text(debug_info=True)
+    scopes = set(re.findall(r'loc\("(?:[^"/]*/)*?([A-Za-z_]+)/', text))
+    assert set(STAGES) <= scopes, sorted(set(STAGES) - scopes)

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from mpsjax import cli, io, simulate, sweep
+from mpsjax import cli, io, simulate, sweep, traced
 from mpsjax.config import ConfigError
 
 from scenes import design_config
@@ -76,12 +76,12 @@ def test_unstable_member_is_reported_and_others_finish():
 def test_bad_sweeps_are_refused():
     cfg = design_config()
     with pytest.raises(ConfigError, match="--param"):
-        sweep.member_configs(cfg, "tank.length", [0.5])
+        traced.member_configs(cfg, "tank.length", [0.5])
     with pytest.raises(ConfigError, match="baffles.0.height"):
-        sweep.member_configs(cfg, "baffles.0.height", [0.15, 0.7])
+        traced.member_configs(cfg, "baffles.0.height", [0.15, 0.7])
     with pytest.raises(ConfigError, match="--values"):
-        sweep.parse_values("0.1:0.2")
-    np.testing.assert_allclose(sweep.parse_values("0.05:0.31:14"), np.linspace(0.05, 0.31, 14))
+        traced.parse_values("0.1:0.2")
+    np.testing.assert_allclose(traced.parse_values("0.05:0.31:14"), np.linspace(0.05, 0.31, 14))
     assert cli.main(["sweep", os.path.join(ROOT, "configs", "study_case2.toml"), "--param", "l0",
                      "--values", "0.01,0.02", "--out", "/nonexistent"]) == 2
 
@@ -92,9 +92,10 @@ os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
 sys.path.insert(0, {tests!r})
 import jax
 jax.config.update("jax_enable_x64", True)
-from mpsjax import simulate, sweep
+from mpsjax import sweep
+from mpsjax.compilation import enable_compilation_cache
 from scenes import design_config
-simulate.enable_compilation_cache({cache!r})
+enable_compilation_cache({cache!r})
 cfg = design_config(**{{"run__end_time": 0.1}})
 vals = [0.09, 0.15, 0.21]
 two = sweep.sweep(cfg, "baffles.0.height", vals)
@@ -207,6 +208,36 @@ def test_sweep_cli_exits_3_when_a_member_fails(tmp_path, capsys):
     assert code == 3, err
     assert "motion.roll_amplitude = 30: " in err and "unstable at step" in err and "1 unstable" in err
     assert (tmp_path / "o" / "members" / "001" / "failure.vtp").exists()
+
+
+def test_sweep_cli_members_failing_before_their_first_row(tmp_path, capsys):
+    """The issue's `mpsjax sweep configs/study_case3.toml ... --set solver.dt=4e-3` in miniature:
+    every member fails (CFL) in the relaxed start, before its first output row.  The sweep exits 3,
+    prints each member's failure, and still writes sweep.csv, summary.json and plot_sweep.png
+    (plot_sweep skips the members with no rows).  A tiny tank, a threshold no step can meet."""
+    from mpsjax import config
+
+    from scenes import SMALL_TANK
+
+    cfg = config.loads(SMALL_TANK + '[[probes]]\nname = "P1"\nposition = [0.0, 0.05]\n').with_overrides(
+        {"run.end_time": 0.03, "run.progress": False})
+    out = tmp_path / "sw"
+    code = cli.main(["sweep", str(_write(tmp_path, cfg)), "--param", "fluid.density", "--values", "1000,1100",
+                     "--set", "run.settle_time=0.01", "--set", "solver.cfl_max=1e-9", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 3, err
+    assert "2 unstable" in err and "Traceback" not in err
+    for v in ("1000", "1100"):
+        assert f"fluid.density = {v}: during the relaxed start (run.settle_time), unstable at step" in err, err
+    assert err.count("above solver.cfl_max") == 2, err
+    rows = (out / "sweep.csv").read_text().splitlines()
+    assert len(rows) == 3 and all(",unstable," in r for r in rows[1:])
+    summ = json.loads((out / "summary.json").read_text())
+    assert summ["failed"] == 2 and [m["status"] for m in summ["members"]] == ["unstable"] * 2
+    assert all(m["peaks"]["P1"] is None for m in summ["members"])
+    for i in range(2):  # no output row: the series holds its header only
+        assert (out / "members" / f"{i:03d}" / "series.csv").read_text().strip().count("\n") == 0
+    assert (out / "plot_sweep.png").stat().st_size > 0
 
 
 def test_sweep_over_values_and_seeds(tmp_path):

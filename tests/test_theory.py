@@ -296,3 +296,104 @@ def test_linear_response_at_rest_is_hydrostatic():
     zero = np.zeros_like(t)
     p = theory.linear_response(t, (0.3, 0.05), zero, zero, zero, **GEOM)
     np.testing.assert_array_equal(p, RHO * G * (h - 0.05))
+
+
+# ------------------------------------------------------------------ the forced-roll check's helpers
+# (mpsjax.theory's roll_check_config ... forced_phasors: the scene and fit of tests/test_sloshing.py
+# and experiments/roll_regularisers.py), on synthetic series: no simulation is run
+
+
+def test_roll_check_config_is_the_scene_it_says():
+    """configs/hydrostatic.toml at l0 = 0.023, dt = 1e-3, float64 (cg_tol 1e-8), the mirror probes
+    P1R, P2R at x = L, a 1-degree roll about the tank centre at omega ramped in over 0.5 s; with
+    free > 0 it stops at forced s, the end rounded to the 5 ms rows; overrides applied last."""
+    import math
+
+    w1 = theory.natural_frequency(1, L, 0.299)
+    cfg = theory.roll_check_config(4.0, 3.0, 2.5 * 2 * math.pi / w1)
+    assert cfg.l0 == 0.023 and cfg.solver.dt == 1e-3 and cfg.dim == 2
+    assert cfg.solver.precision == "float64" and cfg.solver.cg_tol == 1e-8 and not cfg.run.progress
+    assert (cfg.tank.length, cfg.tank.height, cfg.tank.fill_depth) == (L, 0.62, h)
+    assert cfg.run.settle_time == 0.2 and cfg.run.output_interval == 0.005
+    m = cfg.motion
+    assert m.kind == "roll" and m.roll_amplitude == 1.0 and m.roll == pytest.approx(math.radians(1.0), rel=1e-15)
+    assert m.frequency == 4.0 and m.ramp_time == 0.5 and m.duration == 3.0
+    from mpsjax import config
+
+    assert config.motion_center(cfg) == (L / 2, 0.31)  # the tank centre (H / 2 = h)
+    assert cfg.run.end_time == pytest.approx(3.0 + 2.5 * 2 * math.pi / w1, abs=0.0025)
+    assert abs(cfg.run.end_time / 0.005 - round(cfg.run.end_time / 0.005)) < 1e-9
+    names = {p.name: tuple(p.position) for p in cfg.probes}
+    assert list(names) == ["P1", "P2", "P1R", "P2R"]
+    for p, q in theory.ROLL_CHECK_PROBES.items():
+        assert names[p] == tuple(q) and names[theory.ROLL_CHECK_MIRRORS[p]] == (L, q[1])
+    # forced only: no stop, the end at forced; overrides win over the check's own settings
+    cfg2 = theory.roll_check_config(2.0, 3.2, 0.0, {"solver.cg_tol": 1e-9, "motion.ramp_time": 0.4}, l0=0.02, dt=5e-4)
+    assert cfg2.motion.duration == 0.0 and cfg2.run.end_time == pytest.approx(3.2)
+    assert cfg2.solver.cg_tol == 1e-9 and cfg2.motion.ramp_time == 0.4 and cfg2.motion.frequency == 2.0
+    assert cfg2.l0 == 0.02 and cfg2.solver.dt == 5e-4
+
+
+def test_odd_part_and_sampled_point():
+    """odd_part is half a probe minus its mirror (the even part drops out); sampled_point is where
+    a left-wall probe reads on the check's lattice: 1.13 l0 (P1), 1.12 l0 (P2) inside the wall, at
+    the probe's height."""
+    t = np.linspace(0, 1, 11)
+    d = {"P1": 5.0 + t + 2 * np.sin(t), "P1R": 5.0 + t - 2 * np.sin(t)}
+    np.testing.assert_allclose(theory.odd_part(d, "P1"), 2 * np.sin(t), atol=1e-14)
+    cfg = theory.roll_check_config(4.0, 3.0, 0.0)
+    for p, frac in (("P1", 1.13), ("P2", 1.12)):
+        x, z = theory.sampled_point(cfg, theory.ROLL_CHECK_PROBES[p])
+        assert z == theory.ROLL_CHECK_PROBES[p][1] and x / cfg.l0 == pytest.approx(frac, abs=0.005)
+
+
+def test_steady_and_tilt_phasors_of_the_check():
+    """steady_phasor is pressure_harmonic for the config's motion at the scene's still-water depth
+    (13 rows of 0.023 m: 0.299 m), tilt_phasor its quasi-static term -rho g theta0 (x - L/2); at
+    omega = 4 rad/s at the sampled points: 97.9 and 96.5 Pa, of which the tilt is 74.3 Pa
+    (the numbers of tests/test_sloshing.py); a sway config has no tilt."""
+    import math
+
+    cfg = theory.roll_check_config(4.0, 3.0, 2.0)
+    for p, amp in (("P1", 97.9), ("P2", 96.5)):
+        q = theory.sampled_point(cfg, theory.ROLL_CHECK_PROBES[p])
+        th, tilt = theory.steady_phasor(cfg, q), theory.tilt_phasor(cfg, q)
+        _, a, phase = theory.pressure_harmonic(q, length=L, depth=0.299, omega=4.0, roll_amplitude=math.radians(1.0),
+                                               center_z=0.31, rho=RHO, g=G)
+        assert th == pytest.approx(a * np.exp(1j * phase), rel=1e-12)
+        assert abs(th) == pytest.approx(amp, abs=0.05) and abs(tilt) == pytest.approx(74.3, abs=0.05)
+        assert tilt == pytest.approx(-RHO * G * math.radians(1.0) * (q[0] - L / 2), rel=1e-12)
+    sway = theory.roll_check_config(4.0, 3.0, 0.0, {"motion.kind": "sway", "motion.sway_amplitude": 0.005})
+    assert theory.tilt_phasor(sway, (0.03, 0.06)) == 0
+    assert abs(theory.steady_phasor(sway, (0.03, 0.06))) > 10
+
+
+def test_forced_phasors_recover_a_synthetic_signal():
+    """forced_phasors fits the odd part over the forced window only (after the ramp in, before the
+    ramp out), with the free mode at w1 alongside: on a synthetic series (per probe a known
+    amplitude and phase at omega, a free mode at w1, an even drift common to the probe and its
+    mirror, and other signals outside the window) it returns that complex amplitude to 1e-9, with
+    theory's and the tilt's at the sampled point; simulated_natural_frequency finds the free
+    oscillation's frequency after the roll stops."""
+    cfg = theory.roll_check_config(4.0, 3.0, 2.0)
+    m = cfg.motion
+    t = (np.arange(int(round(cfg.run.end_time / 0.005))) + 0.5) * 0.005
+    w1 = 5.2
+    inside = (t > m.ramp_time) & (t < m.duration - m.ramp_time)
+    want = {"P1": 60.0 * np.exp(0.3j), "P2": 45.0 * np.exp(-1.1j)}
+    d = {"time": t}
+    for i, (p, a) in enumerate(want.items()):
+        odd = abs(a) * np.sin(4.0 * t + np.angle(a)) + (20 + i) * np.sin(w1 * t + 0.7)
+        odd = np.where(inside, odd, 300.0 * np.sin(9.0 * t))  # what the window must leave out
+        even = 2000.0 + 30.0 * t ** 2 + 15 * np.sin(2.5 * t)
+        d[p], d[theory.ROLL_CHECK_MIRRORS[p]] = even + odd, even - odd
+    ph = theory.forced_phasors(cfg, d, w1)
+    assert set(ph) == set(theory.ROLL_CHECK_PROBES)
+    for p, (sim, th, tilt) in ph.items():
+        q = theory.sampled_point(cfg, theory.ROLL_CHECK_PROBES[p])
+        assert abs(sim - want[p]) < 1e-9 * abs(want[p]), (p, sim, want[p])
+        assert th == theory.steady_phasor(cfg, q) and tilt == theory.tilt_phasor(cfg, q)
+    # the free oscillation of the odd part of P1 after the stop (from duration + 0.3 s on)
+    free = t > m.duration
+    d2 = {**d, "P1": np.where(free, 40.0 * np.sin(5.15 * t), 500.0 * np.sin(3.0 * t)), "P1R": np.zeros_like(t)}
+    assert theory.simulated_natural_frequency(cfg, d2) == pytest.approx(5.15, rel=1e-4)

@@ -14,37 +14,36 @@ the experiment's points, and each solver's wall seconds per simulated second at 
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import pathlib
 import sys
 
 import numpy as np
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
+import importlib.util
 
-import jax
-jax.config.update("jax_enable_x64", True)  # float64 configs: a script sets it, the library does not
+# experiments/_common.py, the scripts' shared helper: loaded by its path (sys.path stays as it is)
+_spec = importlib.util.spec_from_file_location("_common", pathlib.Path(__file__).resolve().parents[1] / "_common.py")
+_common = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_common)
+
+_common.setup()
 from mpsjax import config, simulate  # noqa: E402
 from mpsjax.io import read_series  # noqa: E402
 
 L = 0.146
-DATA = ROOT / "tests" / "data" / "koshizuka_oka_1996_front_pysph.csv"
-RES = ROOT / "experiments" / "results" / "peers"
+DATA = _common.DATA / "koshizuka_oka_1996_front_pysph.csv"
+RES = _common.RESULTS / "peers"
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--l0", type=float, default=L / 60)
-    ap.add_argument("--precision", default="float64", help="jax-sph ran in float64")
+    _common.add_common_args(ap, l0=L / 60, precision="float64", out=RES / "dambreak_vs_jaxsph")  # jax-sph ran in float64
     ap.add_argument("--T-end", type=float, default=2.55)
-    ap.add_argument("--out", default=str(RES / "dambreak_vs_jaxsph"))
     a = ap.parse_args(argv)
-    simulate.enable_compilation_cache()
     dt = 5e-4 * a.l0 / 0.0073
     end = a.T_end / np.sqrt(2 * 9.81 / L)
-    cfg = config.load(str(ROOT / "configs" / "dambreak.toml"),
+    cfg = config.load(str(_common.CONFIGS / "dambreak.toml"),
                       {"l0": a.l0, "solver.dt": dt, "run.end_time": end, "solver.precision": a.precision,
                        "solver.cg_tol": 1e-8 if a.precision == "float64" else 1e-5,
                        "run.output_interval": max(0.0025, dt), "run.progress": False})
@@ -57,7 +56,7 @@ def main(argv=None) -> int:
     n_m = s["particles"]["fluid"] + s["particles"]["wall"] + s["particles"]["dummy"]
     mps = {"solver": f"mpsjax ({a.precision})", "dx": a.l0, "fluid": s["particles"]["fluid"], "total": n_m, "dt": dt,
            "s_per_step": med, "wall_s_per_sim_s": med / dt, "cg_mean": s["cg_iterations"]["mean"]}
-    peers = list(csv.DictReader(open(RES / "jaxsph.csv"))) if (RES / "jaxsph.csv").exists() else []
+    peers = _common.read_rows(RES / "jaxsph.csv") if (RES / "jaxsph.csv").exists() else []
     quiet = [r for r in peers if r["case"] == "dambreak" and int(r["particles_fluid"]) == mps["fluid"]]
     quiet = min(quiet, key=lambda r: float(r["s_per_step_median"])) if quiet else None
     curves = {f"mpsjax L/{round(L / a.l0)}": (T_m, Z_m)}
@@ -74,33 +73,25 @@ def main(argv=None) -> int:
             row[f"{name} err %"] = 100 * (row[name] / z_ - 1) if ok else float("nan")
         rows.append(row)
     base = pathlib.Path(a.out)
-    base.parent.mkdir(parents=True, exist_ok=True)
-    with open(str(base) + ".csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
     cost = [mps]
     if quiet is not None:
         cost.append({"solver": "jax-sph 0.1.0 (WCSPH, float64)", "dx": float(quiet["dx"]), "fluid": int(quiet["particles_fluid"]),
                      "total": int(quiet["particles_total"]), "dt": float(quiet["dt"]),
                      "s_per_step": float(quiet["s_per_step_median"]), "wall_s_per_sim_s": float(quiet["wall_s_per_sim_s"]),
                      "cg_mean": float("nan")})
-    names = list(curves)
-    md = ["| T | experiment | " + " | ".join(names) + " |", "|---" * (2 + len(names)) + "|"]
-    for r in rows:
-        md.append(f"| {r['T']:.2f} | {r['Z_exp']:.3f} | " +
-                  " | ".join(f"{r[n]:.3f} ({r[n + ' err %']:+.1f} %)" for n in names) + " |")
-    md += ["", "| solver | dx, m | particles (fluid) | dt, s | s/step (median) | wall s per simulated s |",
-           "|---|---|---|---|---|---|"]
-    for c in cost:
-        md.append(f"| {c['solver']} | {c['dx']:.5f} | {c['total']} ({c['fluid']}) | {c['dt']:.3g} | {c['s_per_step']:.3g} | "
-                  f"{c['wall_s_per_sim_s']:.4g} |")
+    front = {"T": ("T", ".2f"), "experiment": ("Z_exp", ".3f"),
+             **{n: (lambda r, n=n: _common.fmt(r[n], "{:.3f} ") + _common.fmt(r[n + " err %"], "({:+.1f} %)", "")) for n in curves}}
+    md = [_common.markdown_table(rows, front), _common.markdown_table(cost, {
+        "solver": "solver", "dx, m": ("dx", ".5f"), "particles (fluid)": lambda c: f"{c['total']} ({c['fluid']})",
+        "dt, s": ("dt", ".3g"), "s/step (median)": ("s_per_step", ".3g"), "wall s per simulated s": ("wall_s_per_sim_s", ".4g")})]
     if len(cost) == 2:
-        md.append(f"\nmpsjax needs {cost[1]['wall_s_per_sim_s'] / cost[0]['wall_s_per_sim_s']:.1f} times fewer wall seconds "
+        md.append(f"mpsjax needs {cost[1]['wall_s_per_sim_s'] / cost[0]['wall_s_per_sim_s']:.1f} times fewer wall seconds "
                   "per simulated second (each at the time step its own stability needs).")
-    text = "\n".join(md)
+    text = "\n\n".join(md)
+    base.parent.mkdir(parents=True, exist_ok=True)
+    _common.write_csv(rows, str(base) + ".csv")
+    pathlib.Path(str(base) + ".md").write_text(text + "\n")
     print(text)
-    open(str(base) + ".md", "w").write(text + "\n")
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

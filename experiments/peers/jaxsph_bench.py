@@ -25,21 +25,45 @@ from __future__ import annotations
 import argparse
 import contextlib
 import csv
+import importlib.util
 import inspect
 import io
 import math
 import os
+import pathlib
 import sys
 import time
 import warnings
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--estimate", action="store_true", help="a few timed steps per case, no files")
+    ap.add_argument("--acc-n", type=int, default=60, help="accuracy resolution, cells per column width")
+    ap.add_argument("--T-end", type=float, default=2.55)
+    ap.add_argument("--scale-n", type=int, nargs="*", default=[40, 100, 140])
+    ap.add_argument("--still-dx", type=float, nargs="*", default=[0.007, 0.0064])
+    ap.add_argument("--skip-acc", action="store_true")
+    ap.add_argument("--chunk", type=int, default=25, help="timing rows: warm-up steps = chunk, then 7 chunks")
+    ap.add_argument("--csv", default=None, help="write rows here instead of results/peers/jaxsph.csv")
+    ap.add_argument("--merge", nargs="+", default=None,
+                    help="only merge these row CSVs (e.g. from separate --csv runs) into jaxsph.csv")
+    return ap
+
+
+if __name__ == "__main__":  # the options first: --help answers in any environment, jax-sph or not
+    ARGS = parser().parse_args()
 
 # jax_md's cell list scatters int64 into int32 under x64 (a FutureWarning per compile, harmless here)
 warnings.filterwarnings("ignore", message="scatter inputs have incompatible types")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
-from jax import config  # noqa: E402
-
-config.update("jax_enable_x64", True)  # jax-sph's default cfg.dtype = "float64" (main.py does this)
+# experiments/_common.py, the scripts' shared helper: loaded by its path (sys.path stays as it is;
+# it imports no mpsjax, which this environment does not have, until asked for the cache)
+_spec = importlib.util.spec_from_file_location("_common", pathlib.Path(__file__).resolve().parents[1] / "_common.py")
+_common = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_common)
+_common.setup(cache=False)  # float64: jax-sph's default cfg.dtype = "float64" (main.py does this)
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -55,10 +79,8 @@ from jax_sph.jax_md.partition import Sparse  # noqa: E402
 from jax_sph.solver import WCSPH  # noqa: E402
 from jax_sph.utils import Tag, pos_box_2d, pos_init_cartesian_2d  # noqa: E402
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-REPO = os.path.dirname(os.path.dirname(HERE))
-RESULTS = os.path.join(REPO, "experiments", "results", "peers")
-EXP_CSV = os.path.join(REPO, "tests", "data", "koshizuka_oka_1996_front_pysph.csv")
+RESULTS = str(_common.RESULTS / "peers")
+EXP_CSV = str(_common.DATA / "koshizuka_oka_1996_front_pysph.csv")
 
 G = 9.81
 RHO = 1000.0
@@ -322,49 +344,27 @@ def fmt(v):
     return str(v)
 
 
+COLS = ["case", "dx", "particles_fluid", "particles_total", "dt", "sound_speed", "compile_s",
+        "s_per_step_median", "s_per_step_q25", "s_per_step_q75", "wall_s_per_sim_s",
+        "err_pct_T1", "err_pct_T2", "err_pct_T2.5"]
+
+
 def write_rows(rows, quiet=False, path=None):
     """Write experiments/results/peers/jaxsph.csv (called after every row) and print the table."""
     os.makedirs(RESULTS, exist_ok=True)
     path = path or os.path.join(RESULTS, "jaxsph.csv")
-    keys = []
-    for r in rows:
-        keys += [k for k in r if k not in keys]
-    order = sorted(range(len(rows)), key=lambda i: (rows[i]["case"], rows[i]["particles_total"]))
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        for i in order:
-            w.writerow({k: rows[i].get(k, "") for k in keys})
-    if quiet:
-        return
-    cols = ["case", "dx", "particles_fluid", "particles_total", "dt", "sound_speed", "compile_s",
-            "s_per_step_median", "s_per_step_q25", "s_per_step_q75", "wall_s_per_sim_s",
-            "err_pct_T1", "err_pct_T2", "err_pct_T2.5"]
-    print("\n| " + " | ".join(cols) + " |\n|" + "---|" * len(cols))
-    for i in order:
-        print("| " + " | ".join(fmt(rows[i].get(c, "")) for c in cols) + " |")
+    ordered = sorted(rows, key=lambda r: (r["case"], r["particles_total"]))
+    text = _common.write_table(ordered, [path], {c: (lambda r, c=c: fmt(r.get(c, ""))) for c in COLS}, echo=False)
+    if not quiet:
+        print("\n" + text)
 
 
-
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--estimate", action="store_true", help="a few timed steps per case, no files")
-    ap.add_argument("--acc-n", type=int, default=60, help="accuracy resolution, cells per column width")
-    ap.add_argument("--T-end", type=float, default=2.55)
-    ap.add_argument("--scale-n", type=int, nargs="*", default=[40, 100, 140])
-    ap.add_argument("--still-dx", type=float, nargs="*", default=[0.007, 0.0064])
-    ap.add_argument("--skip-acc", action="store_true")
-    ap.add_argument("--chunk", type=int, default=25, help="timing rows: warm-up steps = chunk, then 7 chunks")
-    ap.add_argument("--csv", default=None, help="write rows here instead of results/peers/jaxsph.csv")
-    ap.add_argument("--merge", nargs="+", default=None,
-                    help="only merge these row CSVs (e.g. from separate --csv runs) into jaxsph.csv")
-    a = ap.parse_args()
+def main(a):
     if a.merge:
         rows = []
         for p in a.merge:
-            with open(p) as f:
-                for r in csv.DictReader(f):
-                    rows.append({k: (float(v) if _num(v) else v) for k, v in r.items() if v != ""})
+            for r in _common.read_rows(p):
+                rows.append({k: (float(v) if _num(v) else v) for k, v in r.items() if v != ""})
         for r in rows:
             for k in ("particles_fluid", "particles_total", "timed_chunks", "neigh_reallocs",
                       "escaped_fluid", "nproc", "run_steps"):
@@ -394,9 +394,9 @@ def main():
             w.writerow(["T", "Z"])
             for T, Z in zip(Ts, Zs):
                 w.writerow([f"{T:.5f}", f"{Z:.5f}"])
-        print("\n| T (exp) | Z exp | Z jax-sph | err % |\n|---|---|---|---|")
-        for T, ze, z in zip(Te, Ze, zi):
-            print(f"| {T:.3f} | {ze:.3f} | {z:.3f} | {100*(z-ze)/ze:+.1f} |")
+        print("\n" + _common.markdown_table([{"T": T, "ze": ze, "z": z, "err": 100 * (z - ze) / ze} for T, ze, z in zip(Te, Ze, zi)],
+                                            {"T (exp)": ("T", ".3f"), "Z exp": ("ze", ".3f"), "Z jax-sph": ("z", ".3f"),
+                                             "err %": ("err", "+.1f")}))
 
         write_rows(rows, quiet=True, path=a.csv)
 
@@ -428,4 +428,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    main(ARGS)

@@ -21,7 +21,6 @@ Writes experiments/results/peers/ratio_still_tank.{csv,md}.
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import pathlib
 import subprocess
@@ -30,25 +29,28 @@ import tempfile
 
 import numpy as np
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
+import importlib.util
 
-import jax
-jax.config.update("jax_enable_x64", True)  # float64 configs: a script sets it, the library does not
-from mpsjax import bench, config, scene, simulate  # noqa: E402
+# experiments/_common.py, the scripts' shared helper: loaded by its path (sys.path stays as it is)
+_spec = importlib.util.spec_from_file_location("_common", pathlib.Path(__file__).resolve().parents[1] / "_common.py")
+_common = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_common)
 
-PEER_PY = ROOT / "experiments" / "peers" / ".venv" / "bin" / "python"
-RES = ROOT / "experiments" / "results" / "peers"
+_common.setup()
+from mpsjax import bench, config, scene  # noqa: E402
+
+PEER_PY = _common.HERE / "peers" / ".venv" / "bin" / "python"
+RES = _common.RESULTS / "peers"
 
 
 def jaxsph_round(dx: float) -> dict:
     """One jax-sph timing row of the still tank at dx (a subprocess in the peer's venv)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "row.csv")
-        cmd = [str(PEER_PY), str(ROOT / "experiments" / "peers" / "jaxsph_bench.py"), "--skip-acc",
+        cmd = [str(PEER_PY), str(_common.HERE / "peers" / "jaxsph_bench.py"), "--skip-acc",
                "--scale-n", "--still-dx", str(dx), "--csv", out]
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        row = next(csv.DictReader(open(out)))
+        row = _common.read_rows(out)[0]
     return {k: float(row[k]) for k in ("s_per_step_median", "dt", "particles_fluid", "particles_total")}
 
 
@@ -59,7 +61,7 @@ def mps_live(l0: float, dts: list[float], steps: int, precision: str = "float32"
     reaches); failed maps a setting whose warm-up run stopped to why."""
     live, failed = {}, {}
     for dt, pc in [(dt, pc) for dt in dts for pc in preconditioners]:
-        cfg = config.load(str(ROOT / "configs" / "study_case1.toml"),
+        cfg = config.load(str(_common.CONFIGS / "study_case1.toml"),
                           {"l0": l0, "solver.dt": dt, "run.progress": False, "solver.precision": precision,
                            "solver.cg_tol": 1e-5 if precision == "float32" else 1e-8, "solver.cg_preconditioner": pc})
         n_steps = max(1, int(round(steps * 5e-4 / dt)))  # the same simulated time per chunk
@@ -87,17 +89,15 @@ def mps_round(live: dict) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--dx", type=float, default=0.007)
+    ap.add_argument("--dx", type=float, default=0.007, help="particle spacing of both, m (mpsjax's l0)")
     ap.add_argument("--mps-dt", type=float, nargs="+", default=[5e-4, 7.5e-4])
     ap.add_argument("--steps", type=int, default=40, help="mpsjax steps per timed chunk at dt = 5e-4")
-    ap.add_argument("--precision", default="float32", choices=("float32", "float64"))
     ap.add_argument("--preconditioner", nargs="+", default=["jacobi"], choices=("jacobi", "multigrid"))
-    ap.add_argument("--out", default=str(RES / "ratio_still_tank"))
+    _common.add_common_args(ap, precision="float32", out=RES / "ratio_still_tank")
     a = ap.parse_args(argv)
     if not PEER_PY.exists():
         print(f"error: {PEER_PY} not found: run `bash experiments/peers/setup_jaxsph.sh` first", file=sys.stderr)
         return 2
-    simulate.enable_compilation_cache()
     live, failed = mps_live(a.dx, a.mps_dt, a.steps, a.precision, preconditioners=a.preconditioner)
     rows = []
     for r in range(a.rounds):
@@ -114,26 +114,22 @@ def main(argv=None) -> int:
             print(f"round {r + 1}: mpsjax dt={key[0]:g} {key[1]} {cost:8.1f} wall s/sim s, CG {cg:.1f} it/step | jax-sph dt={js['dt']:.3g} "
                   f"{js_cost:8.1f} | ratio {js_cost / cost:5.1f}x (load {load0:.1f})", flush=True)
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
-    with open(a.out + ".csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    lines = [f"# mpsjax Case 1 ({a.precision}, configs/study_case1.toml) against jax-sph's still tank (float64), dx = l0 = {a.dx:g} m, "
-             f"{a.rounds} alternating rounds on one machine",
-             "", "| mpsjax dt, s | CG preconditioner | mpsjax wall s / sim s (median) | jax-sph dt, s | jax-sph wall s / sim s (median) "
-             "| ratio, median (min-max over rounds) | mpsjax CG it/step | particles mpsjax / jax-sph (fluid; total) |",
-             "|---|---|---|---|---|---|---|---|"]
-    for key, why in failed.items():
-        lines.append(f"| {key[0]:g} | {key[1]} | unstable: {why} | | | | | |")
+    _common.write_csv(rows, a.out + ".csv")
+    summary = [{"dt": key[0], "pc": key[1], "mps": f"unstable: {why}"} for key, why in failed.items()]
     for key in live:
         rs = [x for x in rows if (x["mps_dt"], x["mps_preconditioner"]) == key]
         rat = [x["ratio"] for x in rs]
-        lines.append(f"| {key[0]:g} | {key[1]} | {np.median([x['mps_wall_s_per_sim_s'] for x in rs]):.1f} | {rs[0]['jaxsph_dt']:.3g} "
-                     f"| {np.median([x['jaxsph_wall_s_per_sim_s'] for x in rs]):.0f} | {np.median(rat):.1f}x "
-                     f"({min(rat):.1f}-{max(rat):.1f}) | {np.mean([x['mps_cg_per_step'] for x in rs]):.1f} | {rs[0]['mps_fluid']} / {rs[0]['jaxsph_fluid']}; "
-                     f"{rs[0]['mps_total']} / {rs[0]['jaxsph_total']} |")
-    open(a.out + ".md", "w").write("\n".join(lines) + "\n")
-    print("\n".join(lines))
+        summary.append({"dt": key[0], "pc": key[1], "mps": f"{np.median([x['mps_wall_s_per_sim_s'] for x in rs]):.1f}",
+                        "js_dt": f"{rs[0]['jaxsph_dt']:.3g}", "js": f"{np.median([x['jaxsph_wall_s_per_sim_s'] for x in rs]):.0f}",
+                        "ratio": f"{np.median(rat):.1f}x ({min(rat):.1f}-{max(rat):.1f})",
+                        "cg": f"{np.mean([x['mps_cg_per_step'] for x in rs]):.1f}",
+                        "n": f"{rs[0]['mps_fluid']} / {rs[0]['jaxsph_fluid']}; {rs[0]['mps_total']} / {rs[0]['jaxsph_total']}"})
+    _common.write_table(summary, [a.out + ".md"], {
+        "mpsjax dt, s": ("dt", "g"), "CG preconditioner": "pc", "mpsjax wall s / sim s (median)": "mps", "jax-sph dt, s": "js_dt",
+        "jax-sph wall s / sim s (median)": "js", "ratio, median (min-max over rounds)": "ratio", "mpsjax CG it/step": "cg",
+        "particles mpsjax / jax-sph (fluid; total)": "n"}, missing="",
+        title=f"# mpsjax Case 1 ({a.precision}, configs/study_case1.toml) against jax-sph's still tank (float64), "
+              f"dx = l0 = {a.dx:g} m, {a.rounds} alternating rounds on one machine")
     return 0
 
 
