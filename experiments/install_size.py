@@ -14,14 +14,19 @@ requirements), so the timed install reads every wheel from the cache and the tim
 ``--check``: in that venv, write a checkpoint of a tiny State with ``mpsjax.checkpoint.Manager``
 into ``CKPT_DIR/<label>`` and restore it (bit for bit, metadata too), then restore every checkpoint
 that other labels wrote into CKPT_DIR (other orbax versions: the format is the same if they load).
+Two mpsjax checkpoint formats (``mpsjax.checkpoint.FORMAT``) refuse each other by design, so compare
+commits of one format: b687f21 and 3cddc78 both write format 3 (the rows in install_size.md);
+format 4 (the volume in the records) starts after 3cddc78.
 ``--pytest``: then install pytest + hypothesis into it and run tests/test_checkpoint.py there.
 
-Rows go to experiments/results/install_size.{md,csv}, one per label (a rerun replaces its row)::
+Rows go to experiments/results/install_size.{md,csv}, one per label (a rerun replaces its row).
+The before/after comparison installs each commit as it was (``--rev``), so each uses its own
+pyproject.toml: b687f21 left orbax-checkpoint unbounded, this version bounds it::
 
-    python experiments/install_size.py --label before --orbax 'orbax-checkpoint==0.12.13' --check --pytest
-    python experiments/install_size.py --label after --orbax 'orbax-checkpoint>=0.5,<0.12.12' --check --pytest
-    python experiments/install_size.py --label before --orbax 'orbax-checkpoint==0.12.13' --check  # reads "after"'s
-    python experiments/install_size.py --label pyproject   # pyproject.toml's own range, nothing added
+    python experiments/install_size.py --label before --rev b687f21 --check --pytest
+    python experiments/install_size.py --label after --rev 3cddc78 --check --pytest
+    python experiments/install_size.py --label before --rev b687f21 --check   # restores "after"'s checkpoint
+    python experiments/install_size.py --label trial --orbax 'orbax-checkpoint==0.12.13'   # try another range
 
 Standard library only; run it with any Python 3.11+ (the new venv uses the same interpreter base).
 """

@@ -29,7 +29,7 @@ from . import io, neighbors
 from .config import Config, ConfigError, to_dict
 
 SUBDIR = "checkpoints"
-FORMAT = 3  # 2: a batch of members (state with a leading member axis, per-member records); 3: the neighbour list keeps the positions it was built at (its Verlet skin test)
+FORMAT = 4  # 2: a batch of members (state with a leading member axis, per-member records); 3: the neighbour list keeps the positions it was built at (its Verlet skin test); 4: records carry the fluid volume (series.csv's volume column)
 _COMMIT_FILE = "commit_success.txt"  # written by orbax into a checkpoint before its final rename
 
 

@@ -1,5 +1,5 @@
 """Observables recorded every step: wall pressure probes, the fluid front, water-level gauges,
-and the containment check.
+the fluid's volume, and the containment check.
 
 A probe is a point on a wall face, fixed in the tank frame; every function here takes tank-frame
 positions (``mpsjax.motion.to_tank_frame`` of the inertial ones), so probes and gauges move with
@@ -69,6 +69,19 @@ def gauge_levels(rt, consts, st, fluid):
     near = (jnp.abs(rt[None, :, 0] - consts.gauge_x[:, None]) < st.l0) & fluid[None, :]
     top = jnp.max(jnp.where(near, rt[None, :, -1], -jnp.inf), axis=1)
     return jnp.where(jnp.isfinite(top), top + 0.5 * st.l0, 0.0)
+
+
+def fluid_volume(n_star, surface, fluid, n0, l0: float, dim: int):
+    """() m^dim (m^2 per metre of width in 2-D): the fluid's volume, l0^dim * sum over fluid
+    particles of v_i, v_i = n0 / n_i inside the fluid and 1 on the free surface.
+
+    A particle of the initial lattice stands for the cell l0^dim; compressed (n_i > n0) it stands
+    for less, expanded for more.  A free-surface particle's number density is low because its
+    support is cut by the surface, not because it is expanded, so it counts as one cell.  n_star:
+    (N,) the step's number density (at the predicted positions r*); surface, fluid: (N,) bool;
+    n0: the reference number density."""
+    v = jnp.where(surface, 1.0, n0 / jnp.maximum(n_star, 1e-6 * n0))
+    return l0**dim * jnp.sum(jnp.where(fluid, v, 0.0))
 
 
 def outside_tank(rt, st):

@@ -8,7 +8,8 @@ interval (``run.output_interval``, a box filter), ``time`` the interval's midpoi
 ``time`` s, one column per probe Pa, ``front_x`` m, one column per gauge m,
 ``wall_force_left`` / ``wall_force_right`` (pressure force on the faces x = 0 and x = L,
 outward positive; N per m of width in 2-D, N in 3-D), ``max_speed`` m/s (the interval's largest),
-``cg_iters`` and ``n_surface`` (interval means).
+``cg_iters``, ``n_surface`` and ``volume`` (interval means; volume m^3, or m^2 per metre of width
+in 2-D, :func:`mpsjax.probes.fluid_volume`).
 """
 from __future__ import annotations
 
@@ -39,7 +40,7 @@ class SaveAt(NamedTuple):
 def columns(cfg: Config) -> list[str]:
     """The series.csv header of a config (see the module docstring for units)."""
     return ["time", *[p.name for p in cfg.probes], "front_x", *[g.name for g in cfg.gauges],
-            "wall_force_left", "wall_force_right", "max_speed", "cg_iters", "n_surface"]
+            "wall_force_left", "wall_force_right", "max_speed", "cg_iters", "n_surface", "volume"]
 
 
 class Record:
@@ -53,6 +54,7 @@ class Record:
         self.dt, self.m, self.peak_after = cfg.solver.dt, Schedule.of(cfg).interval, cfg.run.peak_after
         P = len(cfg.probes)
         self.stats = dict(cg_sum=0, cg_max=0, rebuilds=0, cfl=0.0, res=0.0, escaped=0, steps=0, speed=0.0, noise_n=0, rows=0,
+                          vol_first=None, vol_last=None, vol_dev=0.0,
                           raw_peak=np.full(P, -np.inf), noise_sq=np.zeros(P), series_peak=np.full(P, -np.inf),
                           wf_sum=np.zeros(2))
         self.rows: list[list[float]] = []
@@ -77,7 +79,7 @@ class Record:
                 s["noise_n"] += sl.stop - sl.start
             rows.append([t_mid, *pr, obs.front_x[sl].mean(), *obs.gauges[sl].mean(axis=0),
                          *obs.wall_force[sl].mean(axis=0), obs.max_speed[sl].max(), obs.cg_iters[sl].mean(),
-                         obs.n_surface[sl].mean()])
+                         obs.n_surface[sl].mean(), obs.volume[sl].mean()])
         if n_ok:
             good = slice(0, n_ok)
             s["cg_sum"] += int(obs.cg_iters[good].sum())
@@ -88,6 +90,12 @@ class Record:
             s["escaped"] = max(s["escaped"], int(obs.escaped[good].max()))
             s["speed"] = float(obs.max_speed[n_ok - 1])
             s["wf_sum"] = s["wf_sum"] + obs.wall_force[good].sum(axis=0)
+            vol = np.asarray(obs.volume[good], np.float64)
+            if s["vol_first"] is None:
+                s["vol_first"] = float(vol[0])
+            s["vol_last"] = float(vol[-1])
+            if s["vol_first"] > 0:
+                s["vol_dev"] = max(s["vol_dev"], float(np.abs(vol / s["vol_first"] - 1.0).max()))
             late = (step0 + 1 + np.arange(n_ok)) * dt >= self.peak_after
             if obs.probes.shape[1] and late.any():
                 s["raw_peak"] = np.maximum(s["raw_peak"], obs.probes[good][late].max(axis=0))
@@ -132,7 +140,18 @@ class Record:
             "worst_cfl": s["cfl"],
             "worst_residual": s["res"],
             "final_max_speed": s["speed"],
+            "volume": self._volume(),
         }
+
+    def _volume(self) -> dict:
+        """summary.json's volume: first and last step's, drift (last / first - 1), largest |drift|."""
+        s = self.stats
+        v0, v1 = s["vol_first"], s["vol_last"]
+        drift = v1 / v0 - 1.0 if v0 else None
+        return {"first_step": v0, "last_step": v1, "drift": drift, "max_abs_drift": s["vol_dev"] if v0 else None,
+                "unit": "m^2 per m of width" if self.cfg.dim == 2 else "m^3",
+                "note": "l0^D sum over fluid particles of n0/n* (1 on the free surface), at each step's predicted "
+                        "positions; drift relative to the first step after the relaxed start"}
 
     def series(self) -> dict:
         """The rows so far as {column: (R,) float64 array}."""

@@ -152,7 +152,8 @@ class Observables(NamedTuple):
     bad_index, bad_pos: the first particle beyond a wall or with a non-finite position, else -1;
     rebuilt: whether the neighbour list was rebuilt this step (with a skin it is kept while no
     particle has moved half the skin); demand: the :class:`mpsjax.neighbors.Demand` of the
-    step's lists (:func:`mpsjax.neighbors.overflows` tells whether it overflowed)."""
+    step's lists (:func:`mpsjax.neighbors.overflows` tells whether it overflowed); volume: () m^D
+    (m^2 per metre of width in 2-D), the fluid's volume (:func:`mpsjax.probes.fluid_volume`)."""
 
     probes: jnp.ndarray
     gauges: jnp.ndarray
@@ -169,6 +170,7 @@ class Observables(NamedTuple):
     bad_pos: jnp.ndarray
     rebuilt: jnp.ndarray
     demand: neighbors.Demand
+    volume: jnp.ndarray
 
 
 class Masks(NamedTuple):
@@ -387,7 +389,7 @@ def regularise(st: Static, hood: Neighbourhood, sf: SurfaceState, mk: Masks, p, 
 
 def observe(st: Static, consts: Consts, hood: Neighbourhood, sf: SurfaceState, mk: Masks, sys_: System, info, p,
             u_new, r_new, t1, mp, dt) -> Observables:
-    """Stage 9: probes, gauges, front, wall force, and the step's checks as one result code."""
+    """Stage 9: probes, gauges, front, wall force, volume, and the step's checks as one result code."""
     speed = jnp.where(mk.fluid, ops.norm(u_new, axis=1), 0.0)
     max_speed = jnp.max(speed)
     cfl = max_speed * dt / st.l0
@@ -409,7 +411,8 @@ def observe(st: Static, consts: Consts, hood: Neighbourhood, sf: SurfaceState, m
     demand = neighbors.demand_of(nbr, sys_.lap_max)
     return Observables(obs_p, gauges, front, consts.face_area @ p, max_speed, cfl, info.iterations, info.residual,
                        jnp.sum(sf.surface & mk.fluid).astype(jnp.int32), code, escaped, bad_index,
-                       r_new[jnp.maximum(bad_index, 0)], hood.rebuilt, demand)
+                       r_new[jnp.maximum(bad_index, 0)], hood.rebuilt, demand,
+                       probes.fluid_volume(sf.n_star, sf.surface, mk.fluid, st.ref.n0_nd, st.l0, st.dim))
 
 
 def make_step(st: Static, axis_name=None):

@@ -12,7 +12,7 @@ summary.json, config.toml), checkpoints of the batch (``OUT/batches/NNN/checkpoi
 resume, and a progress bar.  A member that fails is frozen and reported; the others finish.
 
 ``OUT/sweep.csv`` (one row per finished member: the value, status, peak and raw peak of each probe,
-mean wall forces, CG and CFL statistics, message) and ``OUT/summary.json`` are rewritten after each
+mean wall forces, CG and CFL statistics, volume drift, message) and ``OUT/summary.json`` are rewritten after each
 batch.
 """
 from __future__ import annotations
@@ -50,7 +50,7 @@ def batch_size(cfg: Config, st, n_particles: int, members: int, n_dev: int) -> i
 
 
 COLUMNS_AFTER_PEAKS = ("wall_force_left", "wall_force_right", "cg_mean", "cg_max", "worst_cfl", "escaped_particles",
-                       "active_particles", "message")
+                       "volume_drift", "active_particles", "message")
 
 
 def table_row(s: dict, names, seeds: bool = False) -> list[str]:
@@ -59,7 +59,7 @@ def table_row(s: dict, names, seeds: bool = False) -> list[str]:
     p = s["particles"]
     return [repr(s["value"]), *([str(s["seed"])] if seeds else []), s["status"], *[num(s["peaks"][n]) for n in names], *[num(s["peaks_raw"][n]) for n in names],
             num(s["wall_force_mean"]["left"]), num(s["wall_force_mean"]["right"]), repr(s["cg_iterations"]["mean"]),
-            str(s["cg_iterations"]["max"]), repr(s["worst_cfl"]), str(s["escaped_particles"]),
+            str(s["cg_iterations"]["max"]), repr(s["worst_cfl"]), str(s["escaped_particles"]), num(s["volume"]["drift"]),
             str(p["fluid"] + p["wall"] + p["dummy"]), '"' + s["message"].replace('"', "'") + '"']
 
 

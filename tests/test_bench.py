@@ -25,6 +25,7 @@ def test_bench_tiny(tmp_path, capsys):
     assert 0 <= float(row["rebuilds"]) <= 1
 
 
+@pytest.mark.slow  # an experiments script, about 47 s of a worker's time: kept out of the 10-minute default suite
 def test_speed_vs_accuracy_tiny(tmp_path, monkeypatch):
     """experiments/speed_vs_accuracy.py on a tiny rolled tank with two settings: CSV, table and
     chart written; the reference against itself has zero error, the other setting a finite one;

@@ -3,6 +3,7 @@
 far wall of Lobovsky et al. (2014), J. Fluids Struct. 48 (tests/data/lobovsky2014_H300_pressure_*.csv;
 the metrics are mpsjax.analysis.impact_metrics).  The finer Lobovsky run is slow."""
 import os
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -55,8 +56,9 @@ LOBOVSKY_H = 0.3
 
 def _lobovsky(out, shared_data, l0):
     """The Lobovsky et al. (2014) dam break (configs/dambreak_lobovsky.toml) at l0, dt scaled from
-    the config's 5e-4 s at 0.01 m, to t = 1.0 s: {sensor: (simulated, measured)} metrics
-    (mpsjax.analysis.impact_metrics; tests/data/lobovsky2014_H300_pressure_*.csv)."""
+    the config's 5e-4 s at 0.01 m, to t = 1.0 s: metrics {sensor: (simulated, measured)}
+    (mpsjax.analysis.impact_metrics; tests/data/lobovsky2014_H300_pressure_*.csv), the run's
+    summary and series."""
     cfg = config.load(os.path.join(CONFIGS, "dambreak_lobovsky.toml"), {"l0": l0, "solver.dt": 5e-4 * l0 / 0.01})
     s = simulate.run(cfg, str(out), progress=False)
     assert s["status"] == "ok", s["message"]
@@ -67,7 +69,7 @@ def _lobovsky(out, shared_data, l0):
         ref = np.loadtxt(shared_data / f"lobovsky2014_H300_pressure_{f}.csv", delimiter=",", comments="#", skiprows=4)
         sim = analysis.impact_metrics(ts, np.array(d[p]) / (cfg.fluid.density * cfg.fluid.gravity * LOBOVSKY_H))
         res[p] = (sim, analysis.impact_metrics(ref[:, 0], ref[:, 1]))
-    return res
+    return SimpleNamespace(metrics=res, summary=s, series=d)
 
 
 @pytest.fixture(scope="module")
@@ -89,14 +91,26 @@ def test_dambreak_impact_time_lobovsky(lobovsky):
     l0 = 0.02 with the default DPC: +4.1 % and +1.4 % (Lee's collision: the same;
     experiments/dambreak_lobovsky.py).  A front 10 % slow or fast fails; so does a wall that never
     feels the water (no impact: NaN)."""
-    for p, (sim, ref) in lobovsky.items():
+    for p, (sim, ref) in lobovsky.metrics.items():
         assert abs(sim["impact"] / ref["impact"] - 1) < 0.05, (p, sim, ref)
+
+
+def test_dambreak_volume_lobovsky(lobovsky):
+    """The fluid-volume observable (mpsjax.probes.fluid_volume) in the Lobovsky dam break at
+    l0 = 0.02, whose volume is the released column's, 0.6 m x 0.3 m = 0.18 m^2 per m of width: the
+    first step within 0.5 % of it (measured +0.08 %), and to t = 1 s within 6 % (measured +3.7 %
+    under the default, +2.4 % under the study form: experiments/results/volume_check.md; part of
+    it is the estimator's, which grows with the surface's length, 44 to 140 particles here).  The
+    6 % bound is a guard against a collapse that loses or gains much more, not issue 24's 1 %."""
+    v = lobovsky.summary["volume"]
+    assert abs(v["first_step"] / 0.18 - 1) < 0.005, v
+    assert abs(v["drift"]) < 0.06 and v["max_abs_drift"] < 0.06, v
 
 
 @pytest.mark.slow
 def test_dambreak_impact_time_lobovsky_fine(lobovsky_fine):
     """As test_dambreak_impact_time_lobovsky at l0 = 0.01: within 5 %; measured -1.0 % and -1.3 %."""
-    for p, (sim, ref) in lobovsky_fine.items():
+    for p, (sim, ref) in lobovsky_fine.metrics.items():
         assert abs(sim["impact"] / ref["impact"] - 1) < 0.05, (p, sim, ref)
 
 
@@ -109,5 +123,5 @@ def test_dambreak_plateau_lobovsky_fine(lobovsky_fine):
     sensors (measured 0.646 and 0.589 rho g H), at l0 = 0.01.  Known to fail (strict xfail, so that
     a fix shows): +19.2 % and +15.0 % (Lee's collision: +18.4 % and +17.2 %).  At l0 = 0.02 the
     default reads +2.4 % and +2.2 %, but that does not survive refinement, so it is not tested."""
-    for p, (sim, ref) in lobovsky_fine.items():
+    for p, (sim, ref) in lobovsky_fine.metrics.items():
         assert abs(sim["plateau"] / ref["plateau"] - 1) < 0.10, (p, sim, ref)

@@ -107,6 +107,7 @@ def test_windowed_with_one_window_is_exact_and_restarts_change_it():
     assert short.value == ex.value and abs(short.grad[0] - ex.grad[0]) > 1e-3 * abs(ex.grad[0])
 
 
+@pytest.mark.slow  # 24 forward runs, about 74 s of a worker's time: kept out of the 10-minute default suite
 def test_optimizer_with_the_smoothed_estimator_stays_in_bounds_and_counts_cost(tmp_path):
     cfg = design_config()
     lo, hi = 0.1, 0.2

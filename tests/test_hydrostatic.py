@@ -45,6 +45,22 @@ def test_hydrostatic_2d_pressure_and_rest(hydrostatic_2d):
     assert np.abs(np.array(d["G_mid"]) - 0.31).max() < 0.005
 
 
+def test_hydrostatic_2d_volume(hydrostatic_2d):
+    """The fluid-volume observable (mpsjax.probes.fluid_volume) in still water, whose volume is the
+    filled area, 0.92 m x 0.31 m = 0.2852 m^2 per m of width (mass conservation; nothing flows in
+    or out): the first step after the relaxed start within 0.5 % of it (measured +0.19 %: the row
+    under the surface, its support cut by the surface, counts a little more than one cell), and the
+    drift over 1 s within 1 % (measured +0.38 %, under the default's compression-only source; issue
+    24 asks for 0.5 % over 30 s).  An estimate without the surface rule (tests/test_probes.py) would
+    count the top row's cut support as expansion and read high at the first step."""
+    _, out = hydrostatic_2d
+    v = json.load(open(out / "summary.json"))["volume"]
+    d = read_series(str(out / "series.csv"))
+    assert abs(v["first_step"] / (0.92 * 0.31) - 1) < 0.005, v
+    assert abs(v["drift"]) < 0.01 and v["max_abs_drift"] < 0.01, v
+    assert np.all(np.abs(np.array(d["volume"]) / (0.92 * 0.31) - 1) < 0.01)
+
+
 @pytest.mark.slow
 def test_hydrostatic_2d_at_rest_coarse(tmp_path):
     """(Slow: the default suite's 2-D hydrostatic test is the bundled config at l0 = 0.01, above.)

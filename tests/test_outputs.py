@@ -29,7 +29,7 @@ def test_outputs_and_summary_keys(hydrostatic_2d):
     with open(out / "series.csv") as fh:
         header = next(csv.reader(fh))
     assert header == ["time", "P1", "P2", "front_x", "G_mid", "wall_force_left", "wall_force_right", "max_speed",
-                      "cg_iters", "n_surface"]
+                      "cg_iters", "n_surface", "volume"]
     s = json.load(open(out / "summary.json"))
     for k in ("status", "peaks", "peaks_raw", "escaped_particles", "particles", "steps", "wall_time_s",
               "compile_time_s", "particle_steps_per_s", "step_time_s", "cg_iterations", "worst_cfl", "worst_residual"):

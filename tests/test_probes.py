@@ -59,3 +59,38 @@ def test_front_gauges_and_containment():
     assert list(np.asarray(probes.outside_tank(rt, _st(0.0)))) == [False, False, False, False, True]
     closed = SimpleNamespace(**{**vars(_st(0.0)), "closed": True})
     assert list(np.asarray(probes.outside_tank(rt, closed))) == [False, False, False, True, True]
+
+
+def test_fluid_volume_counts_cells():
+    """l0^D sum of n0/n over interior fluid particles, one cell per free-surface particle, walls
+    left out: 3 interior (n = n0, 1.25 n0, 0.8 n0 -> 1, 0.8, 1.25 cells), 2 surface (one of them
+    isolated, n = 0: still one cell, not infinity), 1 wall."""
+    n0, l0 = 10.0, 0.02
+    n = jnp.array([10.0, 12.5, 8.0, 6.0, 0.0, 10.0])
+    surface = jnp.array([False, False, False, True, True, False])
+    fluid = jnp.array([True, True, True, True, True, False])
+    for dim in (2, 3):
+        v = float(probes.fluid_volume(n, surface, fluid, n0, l0, dim))
+        assert np.isclose(v, (1 + 0.8 + 1.25 + 2) * l0**dim, rtol=1e-6), (dim, v)
+
+
+def test_fluid_volume_of_a_strained_lattice():
+    """A particle inside a square (cubic) lattice of spacing s l0, its number density summed with
+    the kernel (kernels.weight_np, re = 2.1 l0): n0/n against the true cell volume s^D.  The
+    lattice is the reference (n0/n = 1 at s = 1); strained 2 % either way the estimate moves the
+    right way and within 1.6 % (2-D; 0.4 % in 3-D) of s^D: at s = 1.02, 1.0557 against 1.0404 in 2-D
+    (the discrete kernel sum falls faster than 1/s^D), 1.0644 against 1.0612 in 3-D.  An estimate
+    that used n/n0 moves the wrong way and fails."""
+    from mpsjax.kernels import reference
+
+    for dim, tol in ((2, 0.016), (3, 0.004)):
+        ref = reference(dim, L0, 2.1, 4.0)
+        g = np.arange(-4, 5)
+        off = np.array(np.meshgrid(*[g] * dim)).reshape(dim, -1).T
+        off = off[np.any(off != 0, axis=1)]
+        for s in (0.98, 1.02):
+            n = weight_np(np.linalg.norm(off * s * L0, axis=1), 2.1 * L0).sum()
+            est = float(probes.fluid_volume(jnp.array([n]), jnp.array([False]), jnp.array([True]), ref.n0_nd, L0, dim))
+            cell = (s * L0) ** dim
+            assert (est - L0**dim) * (s - 1) > 0, (dim, s, est)
+            assert abs(est / cell - 1) < tol, (dim, s, est / L0**dim, s**dim)

@@ -18,18 +18,20 @@ def _cfg():
 
 
 def _obs(L, P=2, G=1, start=0):
-    """Observables of L steps numbered start+1..start+L: probes[k] = (k, 10 k), max_speed = k, ..."""
+    """Observables of L steps numbered start+1..start+L: probes[k] = (k, 10 k), max_speed = k,
+    volume = 0.1 (1 + 0.001 k) m^2, ..."""
     k = np.arange(start + 1, start + L + 1, dtype=float)
     return SimpleNamespace(probes=np.stack([k, 10 * k][:P], axis=1), front_x=0.1 * k, gauges=0.01 * k[:, None] * np.ones(G),
                            wall_force=np.stack([k, -k], axis=1), max_speed=k, cg_iters=np.full(L, 4), n_surface=np.full(L, 7.0),
-                           rebuilt=np.ones(L, bool), cfl=0.001 * k, cg_residual=np.full(L, 1e-9), escaped=np.zeros(L, int))
+                           rebuilt=np.ones(L, bool), cfl=0.001 * k, cg_residual=np.full(L, 1e-9), escaped=np.zeros(L, int),
+                           volume=0.1 * (1 + 0.001 * k))
 
 
 def test_columns_and_saveat_defaults():
-    """The header: time, probes, front_x, gauges, wall forces, max_speed, cg_iters, n_surface; a
+    """The header: time, probes, front_x, gauges, wall forces, max_speed, cg_iters, n_surface, volume; a
     run records series, snapshots and checkpoints and keeps no per-step array unless asked."""
     assert records.columns(_cfg()) == ["time", "P1", "P2", "front_x", "G", "wall_force_left", "wall_force_right",
-                                       "max_speed", "cg_iters", "n_surface"]
+                                       "max_speed", "cg_iters", "n_surface", "volume"]
     assert records.SaveAt() == records.SaveAt(series=True, snapshots=True, checkpoints=True, steps=())
 
 
@@ -56,6 +58,12 @@ def test_rows_are_interval_means_at_midpoints():
     assert summ["steps"] == 25 and summ["series_rows"] == 3 and summ["cg_iterations"] == {"mean": 4.0, "max": 4}
     assert summ["peaks"] == {"P1": 23.0, "P2": 230.0} and summ["peaks_raw"] == {"P1": 25.0, "P2": 250.0}
     assert summ["final_max_speed"] == 25.0 and np.isclose(summ["worst_cfl"], 0.025, rtol=1e-12, atol=0)
+    # volume: interval means in the series; drift from the first step (k = 1) to the last (k = 25)
+    np.testing.assert_allclose(s["volume"], 0.1 * (1 + 0.001 * np.array([5.5, 15.5, 23.0])), rtol=1e-12)
+    v = summ["volume"]
+    assert np.isclose(v["first_step"], 0.1001, rtol=1e-12) and np.isclose(v["last_step"], 0.1025, rtol=1e-12)
+    assert np.isclose(v["drift"], 1.025 / 1.001 - 1, rtol=1e-9) and np.isclose(v["max_abs_drift"], v["drift"], rtol=1e-9)
+    assert v["unit"] == "m^2 per m of width"
 
 
 def test_failed_chunk_keeps_whole_intervals_of_good_steps():
@@ -65,6 +73,9 @@ def test_failed_chunk_keeps_whole_intervals_of_good_steps():
     rec = records.Record(cfg, Schedule.of(cfg).n_total)
     assert len(rec.add(_obs(30), 0, 25, 30, True)) == 2
     assert rec.summary()["steps"] == 25 and rec.summary()["final_max_speed"] == 25.0
+    assert np.isclose(rec.summary()["volume"]["last_step"], 0.1025, rtol=1e-12)  # the last good step, not step 30
+    empty = records.Record(cfg, Schedule.of(cfg).n_total).summary()["volume"]
+    assert empty["first_step"] is None and empty["drift"] is None and empty["max_abs_drift"] is None
     rec2 = records.Record(cfg, Schedule.of(cfg).n_total)
     rec2.add(_obs(20), 0, 20, 20, False)
     rec2.add(_obs(20, start=20), 20, 20, 20, False)
