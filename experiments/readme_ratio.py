@@ -12,7 +12,8 @@ The timed runs come in pairs, in ABBA order (ref, this; this, ref; ...), so that
 speeds up or slows down during the measurement weighs on both sides alike.  For each run:
 the command's wall time (process start to exit, s) and summary.json's median step time of full
 chunks (ms).  The ratio this / ref is given per pair, and over all pairs as the ratio of the sums;
-the last series.csv of the two sides are compared byte for byte.
+the last series.csv of the two sides are compared byte for byte, and where they differ, cell by
+cell over the columns both have (a version that adds a column keeps the others' numbers).
 
 ``--hlo``: also compile each side once more into an empty cache with XLA's dump on
 (``--xla_dump_to``), for 0.1 s without a relaxed start, and count the instructions and fusions of
@@ -25,6 +26,7 @@ beside it makes both sides slower by different amounts.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import math
 import os
@@ -74,6 +76,24 @@ def hlo_counts(root: pathlib.Path, config: str, tmp: pathlib.Path, name: str) ->
     return {"instructions": len(ops), "fusions": ops.count("fusion")}
 
 
+def compare_series(ref: pathlib.Path, this: pathlib.Path) -> str:
+    """'identical' (byte for byte), else how the two series.csv differ: the cells of the columns
+    both have (as text), and the columns only one has."""
+    if ref.read_bytes() == this.read_bytes():
+        return "identical"
+    with open(ref, newline="") as f:
+        r = list(csv.DictReader(f))
+    with open(this, newline="") as f:
+        t = list(csv.DictReader(f))
+    cr, ct = list(r[0]) if r else [], list(t[0]) if t else []
+    common = [c for c in cr if c in ct]
+    diff = sum(x[c] != y[c] for x, y in zip(r, t) for c in common) + abs(len(r) - len(t)) * len(common)
+    extra = (f"; only this has {', '.join(c for c in ct if c not in cr) or '-'}, only ref has "
+             f"{', '.join(c for c in cr if c not in ct) or '-'}")
+    return (f"identical in the {len(common)} columns both have ({len(r)} rows){extra}" if not diff
+            else f"DIFFERENT: {diff} cells of the {len(common)} common columns differ{extra}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--ref", required=True, help="the commit to compare with (e.g. b687f21)")
@@ -109,14 +129,14 @@ def main(argv=None) -> int:
                      "wall ratio": f"{tot['this'][0] / tot['ref'][0]:.3f}",
                      "ref step ms": f"{tot['ref'][1]:.2f}", "this step ms": f"{tot['this'][1]:.2f}",
                      "step ratio": f"{tot['this'][1] / tot['ref'][1]:.3f}"})
-        same = (tmp / "out_ref" / "series.csv").read_bytes() == (tmp / "out_this" / "series.csv").read_bytes()
+        same = compare_series(tmp / "out_ref" / "series.csv", tmp / "out_this" / "series.csv")
         sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
                              text=True).stdout.strip()
         title = (f"`mpsjax run {a.config}` (the README's first command, warm caches): ref {a.ref}, this = work tree at "
                  f"{sha}; {a.pairs} pairs in ABBA order on {platform.node() or 'this machine'} "
                  f"({os.cpu_count()} cores); wall ratio range {min(ratios):.3f}-{max(ratios):.3f}, geometric mean "
                  f"{math.exp(sum(map(math.log, ratios)) / len(ratios)):.3f}; series.csv of the two sides "
-                 f"{'identical' if same else 'DIFFERENT'}.  Made by experiments/readme_ratio.py.")
+                 f"{same}.  Made by experiments/readme_ratio.py.")
         if a.hlo:
             h = {n: hlo_counts(root, a.config, tmp, n) for n, root in sides.items()}
             title += (f"  Compiled chunk (`--hlo`, 0.1 s, no relaxed start): ref {h['ref']['instructions']} optimised HLO "
