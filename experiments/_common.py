@@ -30,6 +30,11 @@ RESULTS = HERE / "results"  # the committed tables and figures
 CONFIGS = ROOT / "configs"  # the bundled configs, as files
 DATA = ROOT / "tests" / "data"  # published reference data (read, never imported): tests/data/README.md
 
+# The study configs' solver form (configs/study_*.toml): (P_j + P_i), uncorrected, the walls' solved
+# pressure in the gradient, Lee's collision; as --set overrides of the package default.
+STUDY_FORM = {"solver.gradient": "sum", "solver.gradient_correction": False, "solver.wall_pressure_in_gradient": "solved",
+              "solver.collision_model": "lee"}
+
 
 def setup(x64: bool = True, cache: bool = True) -> None:
     """Turn on float64 in JAX (``jax_enable_x64``: the configs the scripts run are float64, and

@@ -33,23 +33,21 @@ import os
 import pathlib
 import platform
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
 import time
 
-from _common import write_table
+from _common import ROOT, write_table
 from bitwise_check import Worktree, check_imports, side_env
-
-ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
 def run_once(root: pathlib.Path, config: str, cache: pathlib.Path, out: pathlib.Path) -> dict:
     """One ``mpsjax run`` of config from root into out (replaced): wall s, median step ms."""
     env = side_env(root)
     env["MPSJAX_CACHE"] = str(cache)
-    if out.exists():
-        subprocess.run(["rm", "-rf", str(out)], check=True)
+    shutil.rmtree(out, ignore_errors=True)
     t0 = time.perf_counter()
     p = subprocess.run([sys.executable, "-m", "mpsjax", "run", config, "--out", str(out), "--no-progress"],
                        cwd=root, env=env, capture_output=True, text=True)

@@ -27,14 +27,12 @@ _common.setup()
 from mpsjax import config, simulate  # noqa: E402
 from mpsjax.io import read_series  # noqa: E402
 
-STUDY = {"solver.gradient": "sum", "solver.gradient_correction": False, "solver.wall_pressure_in_gradient": "solved",
-         "solver.collision_model": "lee"}
 VARIANTS = {
     "default": ("package defaults (diff + correction, walls excluded, DPC reach 0.95 l0, lambda 0.1)", {}),
     "lee": ("Lee's collision (the default until issue 18)", {"solver.collision_model": "lee"}),
-    "study": ("the study configs' form: (P_j + P_i), uncorrected, wall P solved, Lee's collision", STUDY),
+    "study": ("the study configs' form: (P_j + P_i), uncorrected, wall P solved, Lee's collision", _common.STUDY_FORM),
     "cmps": ("gradient cmps (Khayyer & Gotoh 2008), uncorrected, wall P solved, Lee's collision",
-             {**STUDY, "solver.gradient": "cmps"}),
+             {**_common.STUDY_FORM, "solver.gradient": "cmps"}),
     "dpc1": ("DPC (Jandaghian et al. 2021), lambda 0.2, reach l0 (the paper's)", {"solver.dpc_distance": 1.0, "solver.dpc_lambda": 0.2}),
     "dpc1_l0": ("DPC, lambda 0 (its collision part only), reach l0", {"solver.dpc_distance": 1.0, "solver.dpc_lambda": 0.0}),
     "dpc0.95": ("DPC, lambda 0.2, reach 0.95 l0", {"solver.dpc_lambda": 0.2}),

@@ -27,9 +27,7 @@ _common.setup()
 from mpsjax import config, simulate  # noqa: E402
 from mpsjax.io import read_series  # noqa: E402
 
-STUDY = {"solver.gradient": "sum", "solver.gradient_correction": False, "solver.wall_pressure_in_gradient": "solved",
-         "solver.collision_model": "lee"}
-FORMS = {"default": {}, "study": STUDY}
+FORMS = {"default": {}, "study": _common.STUDY_FORM}
 SCENES = {  # name: (config, overrides, known volume m^2 per m of width, what it is)
     "still": ("hydrostatic.toml", {}, 0.92 * 0.31, "tank 0.92 m x fill 0.31 m"),
     "dambreak": ("dambreak_lobovsky.toml", {"l0": 0.02, "solver.dt": 1e-3}, 0.6 * 0.3, "column 0.6 m x 0.3 m"),
