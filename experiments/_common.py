@@ -177,6 +177,47 @@ def run_row(cache, head: dict, run, measure, *, fresh: bool = False, reanalyse: 
     return cached_row(cache, fresh, lambda: {**head, **measure(run())})
 
 
+def variant_row(cache, selected: bool, config_path, over: dict, head: dict, out: str, measure, *,
+                fresh: bool = False, reanalyse: bool = False):
+    """One variant's row of a script that runs configs under named variants (``--only``): when not
+    ``selected``, its cached row if there is one (else None); otherwise the config at config_path
+    with ``over`` run into ``out`` (``simulate.run``) and measured, ``measure(cfg, out, summary)``,
+    cached as :func:`run_row` does."""
+    cache = pathlib.Path(cache)
+    if not selected:
+        return json.loads(cache.read_text()) if cache.exists() else None
+    from mpsjax import config, simulate
+
+    cfg = config.load(str(config_path), over)
+    return run_row(cache, head, lambda: simulate.run(cfg, out, progress=False, overwrite=True),
+                   lambda s: measure(cfg, out, s), fresh=fresh, reanalyse=reanalyse)
+
+
+def cyclepeak_fields(cfg, out: str, status: str, names=("P1", "P2")):
+    """(the run's series {column: array}, {"cyclepeak_<name>_Pa": value or None}, messages): the
+    cycle-peak means (mpsjax.objectives "cyclepeak:<name>") of the run's series.csv in out, over
+    the time it ran (a stopped run's rows only); a run too short for a whole cycle gets None and
+    its ConfigError as a message."""
+    import numpy as np
+
+    from mpsjax import config, objectives
+    from mpsjax.io import read_series
+
+    d = {k: np.asarray(v, float) for k, v in read_series(os.path.join(out, "series.csv")).items()}
+    t = d["time"]
+    ran = cfg.with_overrides({"run.end_time": float(t[-1])}) if status != "ok" and t.size else cfg
+    rows = np.stack([d[p.name] for p in cfg.probes], axis=1) if t.size else None
+    fields, messages = {}, []
+    for name in names:
+        fields[f"cyclepeak_{name}_Pa"] = None
+        try:
+            obj = objectives.parse(ran, f"cyclepeak:{name}")
+            fields[f"cyclepeak_{name}_Pa"] = round(float(objectives.evaluate_rows(obj, ran, rows, t)), 1)
+        except config.ConfigError as e:  # too short a run for a whole cycle
+            messages.append(str(e))
+    return d, fields, messages
+
+
 def write_rows(rows: list, out) -> int:
     """Write the rows (if any) to the CSV ``out`` and its Markdown twin, and say so; returns 0 (an
     exit code for a script's ``main``)."""

@@ -114,6 +114,20 @@ def compare_series(a: str | bytes, b: str | bytes) -> dict:
     return res
 
 
+def drop_columns(text: str | bytes, names) -> str | bytes:
+    """series.csv text (or bytes) without the columns ``names`` (those the new side adds,
+    --new-columns), every other field's bytes kept (the fields hold no commas)."""
+    if isinstance(text, bytes):
+        return drop_columns(text.decode(), names).encode()
+    lines = text.split("\n")
+    if not names or not lines or not lines[0]:
+        return text
+    head = lines[0].split(",")
+    drop = {j for j, c in enumerate(head) if c in set(names)}
+    return "\n".join(",".join(f for j, f in enumerate(line.split(",")) if j not in drop) if line else line
+                     for line in lines)
+
+
 def compare_summary(a: dict, b: dict, fields=SUMMARY_FIELDS) -> list[str]:
     """The fields of two summary.json dicts that differ (exactly, NaN equal to NaN), as 'field: a != b'."""
     out = []
@@ -225,7 +239,7 @@ FIELDS = ["config", "precision", "rows", "identical", "series_identical", "summa
           "first_diff", "wall_old_s", "wall_new_s", "overrides", "detail"]
 
 
-def row_of(name, precision, ov, old, new) -> dict:
+def row_of(name, precision, ov, old, new, new_columns=()) -> dict:
     r = {"config": name, "precision": precision, "overrides": " ".join(f"{k.split('.', 1)[1]}={v}" for k, v in ov.items()),
          "wall_old_s": f"{old['wall']:.1f}" if old["wall"] else "", "wall_new_s": f"{new['wall']:.1f}" if new["wall"] else ""}
     errs = [f"{side}: rc {s['rc']} {s['err']}".strip() for side, s in (("old", old), ("new", new)) if s["err"]]
@@ -233,7 +247,7 @@ def row_of(name, precision, ov, old, new) -> dict:
         r.update(rows="", identical="no", series_identical="no", summary_identical="", max_abs_diff="", first_diff="",
                  detail="; ".join(errs) or "series.csv missing")
         return r
-    c = compare_series(old["series"], new["series"])
+    c = compare_series(old["series"], drop_columns(new["series"], new_columns) if new_columns else new["series"])
     sdiff = compare_summary(old["summary"] or {}, new["summary"] or {})
     if old["rc"] != new["rc"]:
         errs.append(f"rc {old['rc']} vs {new['rc']}")
@@ -270,6 +284,8 @@ def main(argv=None) -> int:
                     help="Markdown table (the CSV goes beside it, .csv)")
     ap.add_argument("--cache", default=None, help="MPSJAX_CACHE for both sides (default: the CLI's)")
     ap.add_argument("--keep", default=None, help="keep the run folders here (default: a temporary folder, removed)")
+    ap.add_argument("--new-columns", nargs="*", default=(), metavar="NAME",
+                    help="series.csv columns the new side adds, left out of its file before the comparison")
     ap.add_argument("--timeout", type=float, default=600.0, help="per run, s")
     a = ap.parse_args(argv)
 
@@ -297,7 +313,7 @@ def main(argv=None) -> int:
                     res = {}
                     for side, root in (("old", refroot), ("new", new)):
                         res[side] = run_side(root, name, prec, ov, work / f"{name}_{prec}_{side}", a.timeout)
-                    r = row_of(name, prec, ov, res["old"], res["new"])
+                    r = row_of(name, prec, ov, res["old"], res["new"], a.new_columns)
                     if not cfg_same:
                         r["detail"] = "; ".join(x for x in ("config file differs", r["detail"]) if x)
                     rows.append(r)

@@ -26,7 +26,6 @@ Markdown table beside it hold the rows of every cached run of the chosen case an
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import pathlib
 import sys
@@ -36,8 +35,7 @@ import numpy as np
 import _common
 
 _common.setup()
-from mpsjax import config, objectives, simulate  # noqa: E402
-from mpsjax.io import read_series  # noqa: E402
+from mpsjax import config  # noqa: E402
 
 VARIANTS = {
     "default": ("package defaults (diff + correction, walls excluded, DPC 0.95 l0 lambda 0.1, compression-only source)", {}),
@@ -65,22 +63,16 @@ def noise(t, p, window=NOISE_WINDOW, after=0.1) -> float:
 
 def measure(cfg, out: str, s: dict) -> dict:
     """The row of one finished (or stopped) run in out."""
-    d = {k: np.asarray(v, float) for k, v in read_series(os.path.join(out, "series.csv")).items()}
     vol = s.get("volume") or {}
     row = {"status": s["status"], "simulated_s": round(float(s["simulated_time"]), 3),
            "escaped": int(s["escaped_particles"]), "message": s["message"] if s["status"] != "ok" else "",
            "volume_drift_%": None if vol.get("drift") is None else round(100 * vol["drift"], 3),
            "volume_max_abs_drift_%": None if vol.get("max_abs_drift") is None else round(100 * vol["max_abs_drift"], 3)}
+    d, cp, msgs = _common.cyclepeak_fields(cfg, out, s["status"])
+    row["message"] = "; ".join(([row["message"]] if row["message"] else []) + msgs)
     t = d["time"]
-    ran = cfg.with_overrides({"run.end_time": float(t[-1])}) if s["status"] != "ok" and t.size else cfg
-    rows = np.stack([d[p.name] for p in cfg.probes], axis=1) if t.size else None
     for name in ("P1", "P2"):
-        row[f"cyclepeak_{name}_Pa"] = None
-        try:
-            obj = objectives.parse(ran, f"cyclepeak:{name}")
-            row[f"cyclepeak_{name}_Pa"] = round(float(objectives.evaluate_rows(obj, ran, rows, t)), 1)
-        except config.ConfigError as e:  # too short a run for a whole cycle
-            row["message"] = (row["message"] + "; " if row["message"] else "") + str(e)
+        row[f"cyclepeak_{name}_Pa"] = cp[f"cyclepeak_{name}_Pa"]
         row[f"noise_{name}_Pa"] = round(noise(t, d[name]), 1) if t.size > 3 else None
     row["wall_s"] = round(s["wall_time_s"], 0)
     return row
@@ -98,18 +90,13 @@ def main(argv=None):
         over = {**config.DEFAULT_GRADIENT_FORM, "l0": a.l0, "run.end_time": a.end_time, "run.progress": False,
                 "run.snapshot_times": [], "solver.precision": "float32", "solver.cg_tol": 1e-6, **ov}
         out = os.path.join(a.work, f"case{a.case}_{name}_l0{a.l0:g}_T{a.end_time:g}")
-        cache = pathlib.Path(out, "roll_fine.json")
-        if a.only and name not in a.only:
-            if cache.exists():
-                rows.append(json.loads(cache.read_text()))
-            continue
-        cfg = config.load(str(_common.CONFIGS / f"study_case{a.case}.toml"), over)
-
         head = {"case": a.case, "variant": name, "label": label, "l0": a.l0, "end_time": a.end_time}
-        row = _common.run_row(cache, head, lambda: simulate.run(cfg, out, progress=False, overwrite=True),
-                              lambda s: measure(cfg, out, s), fresh=a.fresh, reanalyse=a.reanalyse)
-        rows.append(row)
-        print(row, flush=True)
+        row = _common.variant_row(pathlib.Path(out, "roll_fine.json"), not a.only or name in a.only,
+                                  _common.CONFIGS / f"study_case{a.case}.toml", over, head, out, measure,
+                                  fresh=a.fresh, reanalyse=a.reanalyse)
+        if row is not None:
+            rows.append(row)
+            print(row, flush=True)
     return _common.write_rows(rows, a.out)
 
 

@@ -7,7 +7,7 @@ t = 0 after the relaxed start), each an orbax ``CheckpointManager`` step with tw
   leading member axis (positions, velocities, pressure, which warm-starts CG, t, step, and the
   neighbour list ``nbr``: idx, count, max_cell, overflow), saved with ``ocp.args.StandardSave``,
   bit for bit;
-* ``meta``: JSON (``ocp.args.JsonSave``, format 3): per member (``members``) its steps done,
+* ``meta``: JSON (``ocp.args.JsonSave``, format 5): per member (``members``) its steps done,
   status, message, failure file, snapshot list and running statistics
   (:meth:`mpsjax.records.Record.to_json`, with ``rows`` = series rows written); the members'
   ``labels`` (a sweep's values), the neighbour spec (``Static.spec``: a resumed run rebuilds the
@@ -29,7 +29,7 @@ from . import io, neighbors
 from .config import Config, ConfigError, to_dict
 
 SUBDIR = "checkpoints"
-FORMAT = 4  # 2: a batch of members (state with a leading member axis, per-member records); 3: the neighbour list keeps the positions it was built at (its Verlet skin test); 4: records carry the fluid volume (series.csv's volume column)
+FORMAT = 5  # 2: a batch of members (state with a leading member axis, per-member records); 3: the neighbour list keeps the positions it was built at (its Verlet skin test); 4: records carry the fluid volume (series.csv's volume column); 5: records carry the substep (series.csv's dt column, summary.json's time_step)
 _COMMIT_FILE = "commit_success.txt"  # written by orbax into a checkpoint before its final rename
 
 

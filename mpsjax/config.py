@@ -67,7 +67,11 @@ SECTIONS: dict[str, dict[str, F]] = {
         "gravity": _num("float", 9.81, "gravitational acceleration (downwards along the vertical axis), m/s^2", lo=0.0, hi=100.0),
     },
     "solver": {
-        "dt": _num("float", 5e-4, "time step, s", lo=0.0, hi=0.1, lo_open=True),
+        "dt": _num("float", 5e-4, "time step, s (with dt_control = 'cfl': the step of the records and the largest substep)", lo=0.0, hi=0.1, lo_open=True),
+        "dt_control": F("str", "fixed", "'fixed': every step is dt; 'cfl': each step of dt is split into k equal substeps, k the smallest whole number with (max|u| + g dt) (dt/k) / l0 <= cfl_target and nu (dt/k) / l0^2 <= 0.2, at most max_substeps (a new k compiles nothing)", choices=("fixed", "cfl")),
+        "cfl_target": _num("float", 0.2, "dt_control = 'cfl': the Courant number a substep aims at (below cfl_max, which stays the failure check)", lo=0.0, hi=1.0, lo_open=True),
+        "substep_gamma": F("str", "scaled", "dt_control = 'cfl': the source's gamma in a substep of h = dt/k: 'constant' (gamma), or 'scaled' (gamma / k^2, so that the density term gamma (rho/h^2) (n*-n0)/n0 keeps its whole-step size when a step splits)", choices=("constant", "scaled")),
+        "max_substeps": _num("int", 4, "dt_control = 'cfl': most substeps per step (the smallest substep is dt / max_substeps)", lo=1, hi=64),
         "gamma": _num("float", 0.01, "weight of the number-density source term (0: pure divergence; 1: original MPS)", lo=0.0, hi=1.0),
         "re_nd": _num("float", 2.1, "kernel radius for number density, gradient, divergence, surface, in l0", lo=1.0, hi=4.0, lo_open=True),
         "re_lap": _num("float", 4.0, "kernel radius for the Laplacian (viscosity, pressure equation), in l0", lo=1.0, hi=6.0, lo_open=True),
@@ -379,6 +383,8 @@ def _check_consistency(c: Config) -> None:
     if s.collision_model in final_only and s.collision and s.collision_stage != "final":
         raise ConfigError("solver.collision_stage", s.collision_stage, f"must be 'final' with solver.collision_model = "
                           f"'{s.collision_model}' ({final_only[s.collision_model]})")
+    if s.dt_control == "cfl" and s.cfl_target >= s.cfl_max:
+        raise ConfigError("solver.cfl_target", s.cfl_target, f"must be < solver.cfl_max = {s.cfl_max:g} (the failure check)")
     _check_motion(c)
     g = c.fluid.gravity
     wall_speed = _wall_speed(c)
@@ -387,7 +393,11 @@ def _check_consistency(c: Config) -> None:
         # largest speed of a wall point under the prescribed motion
         v = math.sqrt(2 * g * t.height) + wall_speed
         bound = 1.0 * l0 / v
-        if s.dt > bound:
+        if s.dt_control == "cfl" and s.dt / s.max_substeps > bound:
+            raise ConfigError("solver.dt", s.dt, f"must be <= solver.max_substeps ({s.max_substeps}) * l0 / (sqrt(2 g H) + largest wall speed "
+                                                 f"{wall_speed:.3g} m/s) = {s.max_substeps * bound:.3g} s (the smallest substep at CFL 1 at the free-fall "
+                                                 f"speed over the tank height)")
+        if s.dt_control == "fixed" and s.dt > bound:
             raise ConfigError("solver.dt", s.dt, f"must be <= l0 / (sqrt(2 g H) + largest wall speed {wall_speed:.3g} m/s) = {bound:.3g} s (CFL 1 at the free-fall speed over the tank height)")
     if c.run.output_interval < s.dt:
         raise ConfigError("run.output_interval", c.run.output_interval, f"must be >= solver.dt = {s.dt:g}")
@@ -688,7 +698,8 @@ most 5000 l0; blocks and baffles lie inside the tank, a block is at least l0 on 
 baffle is thinner than it is long, at least l0/2 thick and clears the bottom and the lid by l0;
 probes lie on a wall face and have as many coordinates as `dim`, gauges lie inside the tank, and
 probe and gauge names are unique (and not `time` or `front_x`); `solver.dt` is at most
-l0 / (sqrt(2 g H) + the walls' largest speed) (CFL 1 at the free-fall speed over the tank height);
+l0 / (sqrt(2 g H) + the walls' largest speed) (CFL 1 at the free-fall speed over the tank height;
+with `dt_control = "cfl"` the smallest substep, dt / max_substeps, is); `cfl_target < cfl_max`;
 `re_lap >= re_nd`; `collision_model = "dpc"` or `"ds"` acts only at `collision_stage = "final"`; `output_interval >= dt`; `run.peak_after` leaves at least one output interval
 in the peak window."""
 

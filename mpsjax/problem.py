@@ -33,7 +33,7 @@ from . import baffles as baffles_mod, motion as motion_mod, neighbors, probes, s
 from .config import Config, ConfigError, motion_center
 from .regularisers import RegulariserOptions
 from .schedule import Schedule
-from .step import Checks, Consts, Params, PressureOptions, ProbeOptions, State, Static, make_step, resolve
+from .step import Checks, Consts, Params, PressureOptions, ProbeOptions, State, Static, TimeStepOptions, make_step, resolve
 from .surface import SurfaceOptions
 from .traced import leaf
 
@@ -79,7 +79,9 @@ def static_of(cfg: Config, sc: scene_mod.Scene, spec: neighbors.NeighborSpec) ->
         pressure=pressure, surface=surface, regulariser=regulariser,
         checks=Checks(cfl_max=s.cfl_max, speed_max=speed_bound(cfg, sc)),
         probe=ProbeOptions(radius=cfg.probe.radius * l0, particles=cfg.probe.particles),
-        baffle_windows=tuple(scene_mod.hidden_window(b.length, b.thickness, l0) for b in cfg.baffles))
+        baffle_windows=tuple(scene_mod.hidden_window(b.length, b.thickness, l0) for b in cfg.baffles),
+        time_step=TimeStepOptions(control=s.dt_control, cfl_target=s.cfl_target,
+                                  max_substeps=s.max_substeps if s.dt_control == "cfl" else 1, gamma=s.substep_gamma))
 
 
 MULTIGRID_MIN_PARTICLES = 4000  # solver.cg_preconditioner = 'auto': multigrid from this many active particles
@@ -231,14 +233,15 @@ def prepare(cfg: Config) -> Prepared:
     return Prepared(cfg, sc, st, params, consts, init_state(st, consts, params, Schedule.of(cfg).t0))
 
 
-def make_chunk(st: Static, length: int, remat: bool = False, axis_name=None):
+def make_chunk(st: Static, length: int, remat: bool = False, axis_name=None, loop: str = "while"):
     """``chunk(state, params, consts, n_total) -> (state, Observables stacked (length, ...))``: a
     ``lax.scan`` of ``length`` steps; steps numbered n_total and beyond are skipped (state unchanged,
     their observables are not to be read).  Pure; jit it (``compiled_chunk`` does, with caching).
     remat: wrap each step in ``jax.checkpoint`` (reverse mode keeps one state per step, not the
     step's intermediates; :mod:`mpsjax.gradients`).  axis_name: the name of the ``jax.vmap`` axis
-    the chunk will run under, if any (:func:`mpsjax.step.make_step`)."""
-    step = make_step(st, axis_name)
+    the chunk will run under, if any; loop: how a step's substeps run, 'while' or 'scan' (reverse
+    mode; :func:`mpsjax.step.make_step`)."""
+    step = make_step(st, axis_name, loop)
     if remat:
         step = jax.checkpoint(step)
 

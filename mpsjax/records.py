@@ -9,7 +9,8 @@ interval (``run.output_interval``, a box filter), ``time`` the interval's midpoi
 ``wall_force_left`` / ``wall_force_right`` (pressure force on the faces x = 0 and x = L,
 outward positive; N per m of width in 2-D, N in 3-D), ``max_speed`` m/s (the interval's largest),
 ``cg_iters``, ``n_surface`` and ``volume`` (interval means; volume m^3, or m^2 per metre of width
-in 2-D, :func:`mpsjax.probes.fluid_volume`).
+in 2-D, :func:`mpsjax.probes.fluid_volume`; cg_iters summed over a step's substeps), ``dt`` s (the
+interval's mean substep: solver.dt, or less where solver.dt_control = 'cfl' split steps).
 """
 from __future__ import annotations
 
@@ -40,7 +41,7 @@ class SaveAt(NamedTuple):
 def columns(cfg: Config) -> list[str]:
     """The series.csv header of a config (see the module docstring for units)."""
     return ["time", *[p.name for p in cfg.probes], "front_x", *[g.name for g in cfg.gauges],
-            "wall_force_left", "wall_force_right", "max_speed", "cg_iters", "n_surface", "volume"]
+            "wall_force_left", "wall_force_right", "max_speed", "cg_iters", "n_surface", "volume", "dt"]
 
 
 class Record:
@@ -54,7 +55,7 @@ class Record:
         self.dt, self.m, self.peak_after = cfg.solver.dt, Schedule.of(cfg).interval, cfg.run.peak_after
         P = len(cfg.probes)
         self.stats = dict(cg_sum=0, cg_max=0, rebuilds=0, cfl=0.0, res=0.0, escaped=0, steps=0, speed=0.0, noise_n=0, rows=0,
-                          vol_first=None, vol_last=None, vol_dev=0.0,
+                          vol_first=None, vol_last=None, vol_dev=0.0, sub_sum=0, sub_max=1, split=0,
                           raw_peak=np.full(P, -np.inf), noise_sq=np.zeros(P), series_peak=np.full(P, -np.inf),
                           wf_sum=np.zeros(2))
         self.rows: list[list[float]] = []
@@ -68,6 +69,7 @@ class Record:
         its good steps.  Returns the new rows."""
         s, m, dt = self.stats, self.m, self.dt
         n_rows = n_ok // m if failed else math.ceil(n_valid / m)
+        sub = np.asarray(obs.substeps) if hasattr(obs, "substeps") else np.ones(len(obs.probes), np.int64)
         rows = []
         for k in range(n_rows):
             sl = slice(k * m, min((k + 1) * m, n_ok))
@@ -79,12 +81,16 @@ class Record:
                 s["noise_n"] += sl.stop - sl.start
             rows.append([t_mid, *pr, obs.front_x[sl].mean(), *obs.gauges[sl].mean(axis=0),
                          *obs.wall_force[sl].mean(axis=0), obs.max_speed[sl].max(), obs.cg_iters[sl].mean(),
-                         obs.n_surface[sl].mean(), obs.volume[sl].mean()])
+                         obs.n_surface[sl].mean(), obs.volume[sl].mean(),
+                         dt * (sl.stop - sl.start) / max(int(sub[sl].sum()), 1)])
         if n_ok:
             good = slice(0, n_ok)
             s["cg_sum"] += int(obs.cg_iters[good].sum())
             s["cg_max"] = max(s["cg_max"], int(obs.cg_iters[good].max()))
             s["rebuilds"] += int(np.sum(obs.rebuilt[good])) if hasattr(obs, "rebuilt") else 0
+            s["sub_sum"] += int(sub[good].sum())
+            s["sub_max"] = max(s["sub_max"], int(sub[good].max()))
+            s["split"] += int(np.sum(sub[good] > 1))
             s["cfl"] = max(s["cfl"], float(obs.cfl[good].max()))
             s["res"] = max(s["res"], float(obs.cg_residual[good].max()))
             s["escaped"] = max(s["escaped"], int(obs.escaped[good].max()))
@@ -141,7 +147,19 @@ class Record:
             "worst_residual": s["res"],
             "final_max_speed": s["speed"],
             "volume": self._volume(),
+            "time_step": self._time_step(),
         }
+
+    def _time_step(self) -> dict:
+        """summary.json's time_step: the control, the step of the records (solver.dt), the mean and
+        smallest substep, the substeps in all and the fraction of steps that were split."""
+        s, c = self.stats, self.cfg.solver
+        steps, subs = s["steps"], s["sub_sum"]
+        return {"control": c.dt_control, "step": self.dt, "mean_substep": self.dt * steps / subs if subs else None,
+                "min_substep": self.dt / s["sub_max"], "substeps": subs,
+                "split_fraction": s["split"] / steps if steps else 0.0,
+                "cfl_target": c.cfl_target if c.dt_control == "cfl" else None,
+                "max_substeps": c.max_substeps if c.dt_control == "cfl" else 1}
 
     def _volume(self) -> dict:
         """summary.json's volume: first and last step's, drift (last / first - 1), largest |drift|."""
@@ -166,7 +184,7 @@ class Record:
 
     def load_json(self, d: dict, rows: list[list[float]]) -> None:
         """Restore statistics saved by :meth:`to_json` and the rows written up to then."""
-        self.stats = {k: (np.asarray(v, np.float64) if k in self.ARRAYS else v) for k, v in d.items()}
+        self.stats = self.stats | {k: (np.asarray(v, np.float64) if k in self.ARRAYS else v) for k, v in d.items()}
         self.rows = [list(map(float, r)) for r in rows]
 
     def copy(self) -> "Record":

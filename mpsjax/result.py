@@ -40,7 +40,7 @@ _HINTS = {
     Result.NAN: "a smaller solver.dt or a finer l0",
     Result.ESCAPED: "a smaller solver.dt or the collision model",
     Result.CG: "a larger solver.cg_max_iter, solver.compressibility > 0 (closed pockets) or a smaller dt",
-    Result.CFL: "a smaller solver.dt",
+    Result.CFL: "a smaller solver.dt, or solver.dt_control = 'cfl' (more solver.max_substeps where it is on)",
     Result.SPEED: "solver.speed_max = 0 (the bound from the scene) or a larger bound if the scene has faster jets; "
                   "if the speed keeps growing, a smaller dt, a finer l0 or another solver.gradient form",
 }

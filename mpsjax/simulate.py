@@ -556,7 +556,7 @@ def rollout(problem: Problem, params: Params, *, remat: str = "both") -> Rollout
         raise ConfigError("--remat", remat, f"must be one of {REMAT}")
     cfg, st, consts = problem.cfg, problem.static, problem.consts
     sched = Schedule.of(cfg)
-    chunk = make_chunk(st, sched.chunk, remat=remat in ("step", "both"))
+    chunk = make_chunk(st, sched.chunk, remat=remat in ("step", "both"), loop="scan")  # scan: reverse mode can differentiate it
 
     def phase(state, p, n_steps):
         def body(s, _):

@@ -12,7 +12,9 @@ named stages (compare jax-cfd's ``equations.py``):
 9. :func:`observe`: probes, gauges, checks (one :class:`mpsjax.result.Result` code).
 
 ``make_step(static)`` chains them into ``step(state, params, consts) -> (state, Observables)``,
-each stage under ``jax.named_call`` so that profiles and HLO name it.  A new source term or
+each stage under ``jax.named_call`` so that profiles and HLO name it.  Under
+solver.dt_control = 'cfl' a step of dt is k substeps of dt/k, k chosen from the CFL and viscous
+limits at the step's start (:func:`substep_count`, :class:`TimeStepOptions`).  A new source term or
 regulariser is a new function chosen by the Static config.
 
 Static (hashable, a jit static argument) holds everything that changes shapes or control flow,
@@ -26,6 +28,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 
 from . import baffles as baffles_mod, motion, multigrid, neighbors, operators as ops, ppe, probes, regularisers as reg
 from . import result as result_mod, surface as fs
@@ -57,6 +60,23 @@ class Checks(NamedTuple):
     speed_max: float
 
 
+class TimeStepOptions(NamedTuple):
+    """How a step of Static.dt is taken (solver.dt_control): 'fixed' (one substep) or 'cfl': k
+    equal substeps, k the smallest whole number with (max|u| + g dt) (dt/k) / l0 <= cfl_target and
+    nu (dt/k) / l0^2 <= VISCOUS_NUMBER, at most max_substeps (:func:`substep_count`); gamma
+    (solver.substep_gamma): 'constant' (each substep's source has Params.gamma) or 'scaled' (gamma
+    (h/dt)^2 in a substep of h: the density term gamma (rho/h^2) (n* - n0)/n0 keeps the size it has
+    in a whole step, instead of growing k^2 times when a step splits)."""
+
+    control: str = "fixed"
+    cfl_target: float = 0.2
+    max_substeps: int = 1
+    gamma: str = "scaled"
+
+
+VISCOUS_NUMBER = 0.2  # dt nu / l0^2 at most this (the explicit viscous term's limit, with a margin)
+
+
 class ProbeOptions(NamedTuple):
     """Probe averaging: radius, m; particles: 'fluid' or 'fluid_wall'."""
 
@@ -68,7 +88,8 @@ class Static(NamedTuple):
     """Hashable configuration of a compiled step. Lengths in m, times in s.  dim; l0; dt; ref: the
     kernel's reference sums; re_nd, re_lap: kernel radii; spec: the neighbour buffers; dtype;
     extent: the tank's inner size; closed: it has a lid; moving: a prescribed motion;
-    baffle_windows: each plate's hidden-site window; then the option groups."""
+    baffle_windows: each plate's hidden-site window; time_step: how a step of dt is split
+    (:class:`TimeStepOptions`); then the option groups."""
 
     dim: int
     l0: float
@@ -87,6 +108,7 @@ class Static(NamedTuple):
     checks: Checks
     probe: ProbeOptions
     baffle_windows: tuple = ()
+    time_step: TimeStepOptions = TimeStepOptions()
 
 
 class Params(NamedTuple):
@@ -154,7 +176,11 @@ class Observables(NamedTuple):
     rebuilt: whether the neighbour list was rebuilt this step (with a skin it is kept while no
     particle has moved half the skin); demand: the :class:`mpsjax.neighbors.Demand` of the
     step's lists (:func:`mpsjax.neighbors.overflows` tells whether it overflowed); volume: () m^D
-    (m^2 per metre of width in 2-D), the fluid's volume (:func:`mpsjax.probes.fluid_volume`)."""
+    (m^2 per metre of width in 2-D), the fluid's volume (:func:`mpsjax.probes.fluid_volume`);
+    substeps: () int32, the substeps the step took (1 unless solver.dt_control = 'cfl').  With
+    substeps, probes, gauges, front_x, wall_force, n_surface, volume and escaped are the last
+    substep's; max_speed, cfl and cg_residual the largest, cg_iters the sum, rebuilt any, demand
+    the largest, result the first failure (:func:`combine`)."""
 
     probes: jnp.ndarray
     gauges: jnp.ndarray
@@ -172,6 +198,7 @@ class Observables(NamedTuple):
     rebuilt: jnp.ndarray
     demand: neighbors.Demand
     volume: jnp.ndarray
+    substeps: jnp.ndarray
 
 
 class Masks(NamedTuple):
@@ -428,18 +455,89 @@ def observe(st: Static, consts: Consts, hood: Neighbourhood, sf: SurfaceState, m
     return Observables(obs_p, gauges, front, consts.face_area @ p, max_speed, cfl, info.iterations, info.residual,
                        jnp.sum(sf.surface & mk.fluid).astype(jnp.int32), code, escaped, bad_index,
                        r_new[jnp.maximum(bad_index, 0)], hood.rebuilt, demand,
-                       probes.fluid_volume(sf.n_star, sf.surface, mk.fluid, st.ref.n0_nd, st.l0, st.dim))
+                       probes.fluid_volume(sf.n_star, sf.surface, mk.fluid, st.ref.n0_nd, st.l0, st.dim), jnp.int32(1))
 
 
-def make_step(st: Static, axis_name=None):
-    """Build the pure step function for static configuration ``st``: the stages above in order.
+def substep_count(st: Static, state: State, params: Params, fluid) -> jnp.ndarray:
+    """() int32 substeps of a step of st.dt under solver.dt_control = 'cfl': the smallest k in
+    [1, max_substeps] with (max fluid |u| + g dt) (dt/k) / l0 <= cfl_target (the speed the explicit
+    stage can reach, with the pressure correction's share left to the margin between cfl_target and
+    cfl_max) and nu (dt/k) / l0^2 <= VISCOUS_NUMBER.  fluid: (N,) bool."""
+    ts = st.time_step
+    speed = jnp.max(jnp.where(fluid, ops.norm(state.vel, axis=1), 0.0)) + params.gravity * st.dt
+    need = jnp.maximum(speed * st.dt / (ts.cfl_target * st.l0), params.viscosity * st.dt / (VISCOUS_NUMBER * st.l0 ** 2))
+    return jnp.clip(jnp.ceil(need), 1, ts.max_substeps).astype(jnp.int32)
+
+
+def combine(acc: Observables, new: Observables) -> Observables:
+    """The observables of a step so far (``acc``, substeps before) and its next substep's
+    (``new``), as one step's (see :class:`Observables`); acc.substeps counts the substeps."""
+    failed = acc.result != result_mod.Result.OK
+    keep = lambda a, b: jnp.where(failed, a, b)  # noqa: E731 (the first failure's particle)
+    return new._replace(
+        max_speed=jnp.maximum(acc.max_speed, new.max_speed), cfl=jnp.maximum(acc.cfl, new.cfl),
+        cg_iters=acc.cg_iters + new.cg_iters, cg_residual=jnp.maximum(acc.cg_residual, new.cg_residual),
+        result=result_mod.update(acc.result, new.result), escaped=keep(acc.escaped, new.escaped),
+        bad_index=keep(acc.bad_index, new.bad_index), bad_pos=keep(acc.bad_pos, new.bad_pos),
+        rebuilt=acc.rebuilt | new.rebuilt, demand=neighbors.Demand(*(jnp.maximum(a, b) for a, b in zip(acc.demand, new.demand))),
+        substeps=acc.substeps + 1)
+
+
+def make_step(st: Static, axis_name=None, loop: str = "while"):
+    """Build the pure step function for static configuration ``st``: the stages above in order,
+    ``step(state, params, consts) -> (state, Observables)`` advancing state.t by st.dt.
     axis_name: the name of the ``jax.vmap`` axis the step runs under, if any (members then
-    rebuild their neighbour lists together, :func:`mpsjax.neighbors.update`)."""
-    nc = jax.named_call
+    rebuild their neighbour lists together, :func:`mpsjax.neighbors.update`).
+
+    Under solver.dt_control = 'cfl' the step is :func:`substep_count` substeps of dt/k (a traced
+    dt: a new k compiles nothing).  loop: how they run: 'while' (a ``lax.while_loop``: k substeps'
+    work; forward mode and vmap, where members run until the last is done) or 'scan' (max_substeps
+    iterations, those past k skipped by ``lax.cond``: reverse mode differentiates it; under vmap
+    every iteration runs).  A fixed step has no loop."""
+    sub = _make_substep(st, axis_name)
+    if st.time_step.control == "fixed":
+        return lambda state, params, consts: sub(state, params, consts, jnp.asarray(st.dt, state.pos.dtype))
+    if loop not in ("while", "scan"):
+        raise ValueError(f"loop must be 'while' or 'scan', not {loop!r}")
 
     def step(state: State, params: Params, consts: Consts):
+        k = substep_count(st, state, params, consts.kind == FLUID)
+        h = jnp.asarray(st.dt, state.pos.dtype) / k.astype(state.pos.dtype)
+        t0 = state.t
+        shapes = jax.eval_shape(sub, state, params, consts, h)[1]
+        obs0 = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)._replace(substeps=jnp.int32(0))
+
+        p_sub = params._replace(gamma=params.gamma / k.astype(h.dtype) ** 2) if st.time_step.gamma == "scaled" else params
+
+        def one(i, s, acc):
+            s = s._replace(t=t0 + i.astype(h.dtype) * h)  # each substep's clock from the step's start
+            s1, o = sub(s, p_sub, consts, h)
+            return s1, combine(acc, o)
+
+        if loop == "while":
+            def body(c):
+                i, s, acc = c
+                s1, acc1 = one(i, s, acc)
+                return i + 1, s1, acc1
+
+            _, s, acc = lax.while_loop(lambda c: c[0] < k, body, (jnp.int32(0), state, obs0))
+        else:
+            def body(c, i):
+                s, acc = c
+                return lax.cond(i < k, lambda: one(i, s, acc), lambda: (s, acc)), None
+
+            (s, acc), _ = lax.scan(body, (state, obs0), jnp.arange(st.time_step.max_substeps, dtype=jnp.int32))
+        return s._replace(t=t0 + jnp.asarray(st.dt, t0.dtype), step=state.step + 1), acc
+
+    return step
+
+
+def _make_substep(st: Static, axis_name=None):
+    """``sub(state, params, consts, dt) -> (state, Observables)``: one step of dt (s, traced)."""
+    nc = jax.named_call
+
+    def step(state: State, params: Params, consts: Consts, dt):
         consts = resolve(consts, params, st)
-        dt = jnp.asarray(st.dt, state.pos.dtype)
         mk = masks_of(consts.kind)
         mp = params.motion if st.moving else None
         t1 = state.t + dt

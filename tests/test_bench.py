@@ -115,3 +115,31 @@ def test_timing_refuses_a_broken_state(tmp_path):
     fn2, c2 = problem.compiled_chunk(st2, 5, ok.state, ok.params, ok.consts)
     with pytest.raises(RuntimeError, match="neighbour overflow"):
         bench.timed_chunk(ok._replace(fn=fn2, static=st2, compile_s=c2))
+
+
+@pytest.mark.slow  # an experiments script, about 90 s of a worker's time (five cold compilations, one 3-D)
+def test_gpu_check_small(tmp_path):
+    """experiments/gpu_check.py --size small (the GPU check at CPU sizes) in a fresh process: one
+    table of the three scenes and the sweep, every row timed (ms per step > 0, a cold compile > 0 s),
+    the 3-D scene the largest, the rebuild rate a fraction, the sweep's 4 members against one a
+    finite positive throughput, and a peak memory."""
+    import csv
+    import os
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = tmp_path / "gpu_check.md"
+    p = subprocess.run([sys.executable, os.path.join(root, "experiments", "gpu_check.py"), "--size", "small", "--steps", "3",
+                        "--out", str(out)], capture_output=True, text=True, env={**os.environ, "JAX_PLATFORMS": "cpu"})
+    assert p.returncode == 0, p.stderr[-2000:]
+    rows = list(csv.DictReader(open(tmp_path / "gpu_check.csv")))
+    assert [r["case"].split(",")[0] for r in rows] == ["2-D still water", "2-D still water", "3-D still water",
+                                                        "sweep of 4 seeds"]
+    assert "GPU check (small sizes)" in out.read_text()
+    n = [int(r["particles"]) for r in rows]
+    assert n[2] > n[1] > n[0] and int(rows[3]["members"]) == 4
+    for r in rows:
+        assert float(r["ms_per_step"]) > 0 and float(r["compile_s"]) > 0 and float(r["peak_memory_MB"]) > 0
+        assert 0 <= float(r["rebuild_rate"]) <= 1 and float(r["cg_iters"]) >= 1
+    assert 0 < float(rows[3]["throughput_vs_one"]) < 100

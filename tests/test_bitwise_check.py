@@ -31,3 +31,13 @@ def test_row_count_and_summary_fields():
     nan = {"status": "ok", "steps": 10, "peaks": {"P1": float("nan")}}
     assert bc.compare_summary(nan, dict(nan)) == []
     assert bc.compare_summary(nan, {**nan, "steps": 11}) == ["steps: 10 != 11"]
+
+
+def test_drop_columns_keeps_the_other_fields_bytes():
+    """--new-columns: a column the new side adds is left out before the byte comparison, and the
+    rest of the file compares identical (text or bytes)."""
+    new = "time,P1,dt,P2\n0.005,1.25,0.0005,2.5\n0.015,1.5,0.0005,3.0\n"
+    old = "time,P1,P2\n0.005,1.25,2.5\n0.015,1.5,3.0\n"
+    assert bc.drop_columns(new, ["dt"]) == old and bc.drop_columns(new.encode(), ["dt"]) == old.encode()
+    assert bc.compare_series(old, bc.drop_columns(new, ["dt"]))["identical"]
+    assert bc.drop_columns(new, []) == new

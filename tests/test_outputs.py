@@ -29,10 +29,11 @@ def test_outputs_and_summary_keys(hydrostatic_2d):
     with open(out / "series.csv") as fh:
         header = next(csv.reader(fh))
     assert header == ["time", "P1", "P2", "front_x", "G_mid", "wall_force_left", "wall_force_right", "max_speed",
-                      "cg_iters", "n_surface", "volume"]
+                      "cg_iters", "n_surface", "volume", "dt"]
     s = json.load(open(out / "summary.json"))
     for k in ("status", "peaks", "peaks_raw", "escaped_particles", "particles", "steps", "wall_time_s",
-              "compile_time_s", "particle_steps_per_s", "step_time_s", "cg_iterations", "worst_cfl", "worst_residual"):
+              "compile_time_s", "particle_steps_per_s", "step_time_s", "cg_iterations", "worst_cfl", "worst_residual",
+              "time_step"):
         assert k in s, k
     assert set(s["peaks"]) == {"P1", "P2"} and s["particles"]["fluid"] == 92 * 31
     assert s["cg_iterations"]["max"] < 1000 and s["worst_residual"] <= 1e-6  # the bundled config's float32 cg_tol

@@ -17,22 +17,42 @@ def _cfg():
                      gauges=[{"name": "G", "x": 0.2}], run__peak_after=0.0)
 
 
-def _obs(L, P=2, G=1, start=0):
+def _obs(L, P=2, G=1, start=0, substeps=None):
     """Observables of L steps numbered start+1..start+L: probes[k] = (k, 10 k), max_speed = k,
-    volume = 0.1 (1 + 0.001 k) m^2, ..."""
+    volume = 0.1 (1 + 0.001 k) m^2, substeps 1 (or the given (L,) counts), ..."""
     k = np.arange(start + 1, start + L + 1, dtype=float)
     return SimpleNamespace(probes=np.stack([k, 10 * k][:P], axis=1), front_x=0.1 * k, gauges=0.01 * k[:, None] * np.ones(G),
                            wall_force=np.stack([k, -k], axis=1), max_speed=k, cg_iters=np.full(L, 4), n_surface=np.full(L, 7.0),
                            rebuilt=np.ones(L, bool), cfl=0.001 * k, cg_residual=np.full(L, 1e-9), escaped=np.zeros(L, int),
-                           volume=0.1 * (1 + 0.001 * k))
+                           volume=0.1 * (1 + 0.001 * k), substeps=np.ones(L, int) if substeps is None else substeps)
 
 
 def test_columns_and_saveat_defaults():
     """The header: time, probes, front_x, gauges, wall forces, max_speed, cg_iters, n_surface, volume; a
     run records series, snapshots and checkpoints and keeps no per-step array unless asked."""
     assert records.columns(_cfg()) == ["time", "P1", "P2", "front_x", "G", "wall_force_left", "wall_force_right",
-                                       "max_speed", "cg_iters", "n_surface", "volume"]
+                                       "max_speed", "cg_iters", "n_surface", "volume", "dt"]
     assert records.SaveAt() == records.SaveAt(series=True, snapshots=True, checkpoints=True, steps=())
+
+
+def test_substeps_give_the_dt_column_and_time_step_summary():
+    """Steps split into substeps (solver.dt_control = 'cfl'): series.csv's dt is each interval's
+    mean substep (10 steps of 1e-3 s: 10 substeps -> 1e-3, 20 -> 5e-4, 13 -> 10/13 ms), and
+    summary.json's time_step counts them (mean substep, the smallest, the split fraction)."""
+    cfg = small_cfg(run__peak_after=0.0, solver__dt_control="cfl", solver__max_substeps=4)
+    rec = records.Record(cfg, Schedule.of(cfg).n_total)
+    sub = np.ones(30, int)
+    sub[10:20], sub[20:23] = 2, 2
+    sub[21] = 3
+    rec.add(_obs(30, P=1, G=0, substeps=sub), 0, 30, 30, False)
+    np.testing.assert_allclose(rec.series()["dt"], [1e-3, 5e-4, 10e-3 / 14], rtol=1e-12)
+    ts = rec.summary()["time_step"]
+    assert ts["control"] == "cfl" and ts["step"] == 1e-3 and ts["substeps"] == 44 and ts["max_substeps"] == 4
+    assert np.isclose(ts["mean_substep"], 30e-3 / 44, rtol=1e-12) and np.isclose(ts["min_substep"], 1e-3 / 3, rtol=1e-12)
+    assert np.isclose(ts["split_fraction"], 13 / 30, rtol=1e-12)
+    fixed = records.Record(_cfg(), 30)
+    fixed.add(_obs(30), 0, 30, 30, False)
+    assert fixed.summary()["time_step"]["control"] == "fixed" and fixed.summary()["time_step"]["split_fraction"] == 0.0
 
 
 def test_rows_are_interval_means_at_midpoints():

@@ -145,3 +145,84 @@ def test_rollout_equals_the_driver(rolled):
     assert int(r.result) == Result.OK and int(r.first_failed) == -1
     assert not bool(neighbors.overflows(prob.static.spec, r.demand))
     np.testing.assert_allclose(np.asarray(r.probes), res.steps["probes"][0], rtol=1e-10, atol=1e-8)
+
+
+SWAY = {"motion.kind": "sway", "motion.frequency": 6.0, "solver.precision": "float64", "solver.cg_tol": 1e-8}
+
+
+def test_cfl_control_splits_steps_into_the_fixed_steps():
+    """solver.dt_control = 'cfl' on the small swaying tank (float64): steps of 2e-3 s forced into two
+    substeps (cfl_target 1e-4) are the fixed run at 1e-3 s, to rounding (final positions within
+    1e-12 m; the substeps' clock restarts from each step's start); series.csv's dt reads 1e-3 and
+    summary.json's time_step says every step was split.  A step that needs no split is the fixed
+    step bit for bit (the cfl control at 1e-3 s, nothing reaching cfl_target 0.2).  With
+    solver.substep_gamma = 'scaled' the split steps are the fixed 1e-3 s run at gamma / 4."""
+    sw = dict(SWAY, **{"motion.sway_amplitude": 0.02})
+    fixed = simulate.run(_small(sw, {"solver.dt": 1e-3}))
+    split = simulate.run(_small(sw, {"solver.dt": 2e-3, "solver.dt_control": "cfl", "solver.cfl_target": 1e-4,
+                                     "solver.max_substeps": 2, "solver.substep_gamma": "constant"}))
+    assert fixed["status"] == split["status"] == "ok"
+    np.testing.assert_allclose(np.asarray(split["state"].pos), np.asarray(fixed["state"].pos), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(split["series"]["dt"], 1e-3, rtol=1e-12)
+    ts = split["time_step"]
+    assert ts["control"] == "cfl" and ts["step"] == 2e-3 and ts["split_fraction"] == 1.0
+    assert ts["substeps"] == 2 * split["steps"] and split["steps"] * 2 == fixed["steps"]
+    same = simulate.run(_small(sw, {"solver.dt": 1e-3, "solver.dt_control": "cfl"}))
+    assert same["time_step"]["split_fraction"] == 0.0
+    np.testing.assert_array_equal(np.asarray(same["state"].pos), np.asarray(fixed["state"].pos))
+    np.testing.assert_array_equal(same["series"]["P1"], fixed["series"]["P1"])
+    # solver.substep_gamma = 'scaled': a step split in two has gamma / 4 in its substeps
+    scaled = simulate.run(_small(sw, {"solver.dt": 2e-3, "solver.dt_control": "cfl", "solver.cfl_target": 1e-4,
+                                      "solver.max_substeps": 2, "solver.substep_gamma": "scaled"}))
+    quarter = simulate.run(_small(sw, {"solver.dt": 1e-3, "solver.gamma": 0.01 / 4}))
+    np.testing.assert_allclose(np.asarray(scaled["state"].pos), np.asarray(quarter["state"].pos), rtol=0, atol=1e-12)
+    assert np.abs(np.asarray(scaled["state"].pos) - np.asarray(fixed["state"].pos)).max() > 1e-9
+
+
+def test_cfl_control_members_split_alone():
+    """Two members of one batch (sway 5 mm and 40 mm, cfl_target 0.006, up to 4 substeps): the
+    gentle one never splits and the fast one does, each member equals its own run (final
+    positions within 1e-12 m), and the pure rollout (its substeps in a scan, for reverse mode)
+    gives the driver's per-step probes (its substeps in a while loop)."""
+    cfgs = [_small(SWAY, {"motion.sway_amplitude": a, "solver.dt": 2e-3, "solver.dt_control": "cfl",
+                          "solver.cfl_target": 0.006, "solver.max_substeps": 4}) for a in (0.005, 0.04)]
+    singles = [simulate.run(c) for c in cfgs]
+    assert singles[0]["time_step"]["split_fraction"] == 0.0 and singles[1]["time_step"]["split_fraction"] > 0.5
+    params_b = jax.tree.map(lambda *a: jnp.stack(a), *[problem.params_of(c) for c in cfgs])
+    res = simulate.run_batch(cfgs[0], params_b, saveat=SaveAt(series=False, steps=("probes", "substeps")))
+    for i in range(2):
+        assert res.summaries[i]["time_step"]["substeps"] == singles[i]["time_step"]["substeps"]
+        np.testing.assert_allclose(res.state.pos[i], np.asarray(singles[i]["state"].pos), rtol=0, atol=1e-12)
+    r = simulate.rollout(problem.build(cfgs[1]), problem.params_of(cfgs[1]), remat="none")
+    np.testing.assert_allclose(np.asarray(r.probes), res.steps["probes"][1], rtol=1e-9, atol=1e-6)
+
+
+@pytest.mark.slow  # reverse mode through a whole run (the slow suite holds the reverse-mode tests)
+def test_cfl_control_gradients_through_the_substeps():
+    """Derivatives through split steps (steps of 2e-3 s forced into two substeps, float64):
+    d(mean P1)/d(fluid.density) by the driver's forward mode (tangents through its
+    lax.while_loop) equals jax.jvp and jax.grad of the pure rollout (its substeps in a scan with
+    lax.cond, which reverse mode differentiates) to 1e-6 relative (reverse mode differentiates CG
+    implicitly; measured 1.4e-8)."""
+    from mpsjax import gradients, objectives
+    from mpsjax.design import Design
+
+    cfg = _small(dict(SWAY, **{"motion.sway_amplitude": 0.02}),
+                 {"solver.dt": 2e-3, "solver.dt_control": "cfl", "solver.cfl_target": 1e-4, "solver.max_substeps": 2})
+    prob = problem.build(cfg)
+    obj = objectives.parse(cfg, "mean:P1")
+    g, _ = gradients.forward(prob, Design.of(cfg, "fluid.density"), obj)
+    assert g[0].status == "ok" and g[0].grad[0] > 0
+
+    def f(rho):
+        r = simulate.rollout(prob, problem.with_param(prob.params, "fluid.density", rho), remat="none")
+        return objectives.evaluate(obj, cfg, r.probes, r.wall_force)
+
+    val, tan = jax.jvp(f, (1000.0,), (1.0,))
+    np.testing.assert_allclose([float(val), float(tan), float(jax.grad(f)(1000.0))], [g[0].value, g[0].grad[0], g[0].grad[0]],
+                               rtol=1e-6)
+
+
+def _small(base: dict, extra: dict):
+    """small_cfg with dotted-key overrides."""
+    return small_cfg(**{k.replace(".", "__"): v for k, v in {**base, **extra}.items()})

@@ -80,3 +80,25 @@ def test_source_forms_at_rest_and_in_expansion():
     np.testing.assert_allclose(ecs, hs * (1 + 2 * 0.05), rtol=1e-12)
     ecs, *_ = _source_of("hs_ecs", "compression", 1.05, grow)
     np.testing.assert_allclose(ecs, hs, rtol=1e-12)
+
+
+def test_substep_count_meets_the_cfl_and_viscous_limits():
+    """step.substep_count (solver.dt_control = 'cfl'): the smallest k in [1, max_substeps] with
+    (max fluid |u| + g dt) (dt/k) / l0 <= cfl_target and nu (dt/k) / l0^2 <= 0.2 (step.VISCOUS_NUMBER);
+    solid particles' speeds do not count.  l0 = 0.02, dt = 1e-3, cfl_target 0.2: at rest (g dt =
+    0.00981 m/s) k = 1; a fluid particle at 9.99 m/s needs (9.99 + 0.00981) 1e-3 / 0.004 = 2.5 -> 3;
+    at 100 m/s the cap 8; viscosity 1 m^2/s alone needs 1e-3 / (0.2 * 4e-4) = 12.5 -> the cap."""
+    cfg = config.loads("[tank]\nlength = 0.2\nheight = 0.2\nfill_depth = 0.1\n",
+                       {"l0": 0.02, "solver.dt": 1e-3, "solver.dt_control": "cfl", "solver.max_substeps": 8})
+    prob = problem.build(cfg)
+    assert prob.static.time_step == step.TimeStepOptions("cfl", 0.2, 8)
+    state = problem.init_state(prob.static, prob.consts, prob.params)
+    fluid = prob.consts.kind == FLUID
+    k = lambda s, p=prob.params: int(step.substep_count(prob.static, s, p, fluid))  # noqa: E731
+    assert k(state) == 1
+    i_f, i_w = int(np.argmax(np.asarray(fluid))), int(np.argmin(np.asarray(fluid)))
+    fast = lambda i, v: state._replace(vel=state.vel.at[i, 0].set(v))  # noqa: E731
+    assert k(fast(i_f, 9.99)) == 3 and k(fast(i_f, 100.0)) == 8 and k(fast(i_w, 100.0)) == 1
+    assert k(state, prob.params._replace(viscosity=jnp.asarray(1.0))) == 8
+    assert problem.build(config.loads("[tank]\nlength = 0.2\nheight = 0.2\nfill_depth = 0.1\n", {"l0": 0.02})
+                         ).static.time_step == step.TimeStepOptions("fixed", 0.2, 1)
