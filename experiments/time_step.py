@@ -30,7 +30,7 @@ and smallest substep, the fraction of steps split); worst CFL; wall time and wal
 s (other runs were on the machine unless the table says otherwise: ratios between rows of one
 table are what to read, and only where the rows ran side by side under the same load).
 
-``--overhead`` times only the substep loop's own cost (still water where nothing splits, against
+``--cached`` runs nothing and writes the table of the rows already cached.  ``--overhead`` times only the substep loop's own cost (still water where nothing splits, against
 the fixed step; :func:`overhead`).
 
 Each run's row is cached beside its run folder under --work (--fresh reruns); the CSV and its
@@ -93,7 +93,8 @@ def measure(cfg, out: str, s: dict) -> dict:
 
 def compare(rows: list[dict]) -> list[dict]:
     """Each row with its peaks' and cycle-peak means' % from the reference of its case, the mean
-    of its two float64 realisations (f64 and f64_seed1; f64 alone where the second is missing),
+    of its two float64 realisations (f64 and f64_seed1; f64 alone where the second is missing,
+    the float32 run at Δt = 5e-4 where no float64 run was made; column ``reference``),
     with the two realisations' own difference beside it (``spread_*_%``, |f64 - f64_seed1| over
     their mean: a difference of that size is not one the runs can show), and its wall time
     against the f64 row's."""
@@ -102,6 +103,7 @@ def compare(rows: list[dict]) -> list[dict]:
     refs = {}
     for case in {r["case"] for r in rows}:
         real = [r for r in rows if r["case"] == case and r["variant"] in ("f64", "f64_seed1") and r["status"] == "ok"]
+        real = real or [r for r in rows if r["case"] == case and r["variant"] == "f32" and r["status"] == "ok"]
         if real:
             vals = {k: [num(r.get(k)) for r in real if num(r.get(k)) is not None] for k in keys}
             refs[case] = ({k: float(np.mean(v)) if v else None for k, v in vals.items()},
@@ -111,6 +113,8 @@ def compare(rows: list[dict]) -> list[dict]:
     for r in rows:
         r = dict(r)
         mean, spread, f64 = refs.get(r["case"], ({}, {}, None))
+        r["reference"] = ("f64 + f64_seed1" if any(x["case"] == r["case"] and x["variant"] == "f64_seed1" for x in rows)
+                          else "f64" if f64 else "f32" if mean else None)
         for k in keys:
             a, b = num(r.get(k)), mean.get(k)
             name = k.removesuffix("_Pa")
@@ -150,6 +154,7 @@ def overhead(rounds: int, steps: int, out) -> int:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--overhead", action="store_true", help="time only the substep loop's cost (see overhead())")
+    ap.add_argument("--cached", action="store_true", help="run nothing: write the table of the cached rows only")
     _common.add_common_args(ap, l0=0.02, end_time=10.0, only=VARIANTS, work="/tmp/mpsjax_time_step", fresh=True)
     ap.add_argument("--cases", type=int, nargs="+", default=[1, 2, 3, 4], choices=(1, 2, 3, 4), help="study cases")
     ap.add_argument("--out", default=None, help="CSV (default experiments/results/time_step_l0<L0>.csv)")
@@ -163,7 +168,7 @@ def main(argv=None):
             over = {"l0": a.l0, "run.end_time": a.end_time, "run.progress": False, "run.snapshot_times": [], **ov}
             out = os.path.join(a.work, f"case{case}_{name}_l0{a.l0:g}_T{a.end_time:g}")
             head = {"case": case, "variant": name, "label": label, "l0": a.l0, "end_time": a.end_time}
-            row = _common.variant_row(pathlib.Path(out, "time_step.json"), not a.only or name in a.only,
+            row = _common.variant_row(pathlib.Path(out, "time_step.json"), not a.cached and (not a.only or name in a.only),
                                       _common.CONFIGS / f"study_case{case}.toml", over, head, out, measure, fresh=a.fresh)
             if row is not None:
                 rows.append(row)
