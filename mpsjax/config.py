@@ -393,12 +393,11 @@ def _check_consistency(c: Config) -> None:
         # largest speed of a wall point under the prescribed motion
         v = math.sqrt(2 * g * t.height) + wall_speed
         bound = 1.0 * l0 / v
-        if s.dt_control == "cfl" and s.dt / s.max_substeps > bound:
-            raise ConfigError("solver.dt", s.dt, f"must be <= solver.max_substeps ({s.max_substeps}) * l0 / (sqrt(2 g H) + largest wall speed "
-                                                 f"{wall_speed:.3g} m/s) = {s.max_substeps * bound:.3g} s (the smallest substep at CFL 1 at the free-fall "
-                                                 f"speed over the tank height)")
-        if s.dt_control == "fixed" and s.dt > bound:
-            raise ConfigError("solver.dt", s.dt, f"must be <= l0 / (sqrt(2 g H) + largest wall speed {wall_speed:.3g} m/s) = {bound:.3g} s (CFL 1 at the free-fall speed over the tank height)")
+        k = s.max_substeps if s.dt_control == "cfl" else 1  # the smallest substep is dt / k
+        if s.dt / k > bound:
+            what = (f"solver.max_substeps ({k}) * " if k > 1 else "") + "l0 / (sqrt(2 g H) + largest wall speed"
+            raise ConfigError("solver.dt", s.dt, f"must be <= {what} {wall_speed:.3g} m/s) = {k * bound:.3g} s (CFL 1 at the "
+                                                 f"free-fall speed over the tank height{', for the smallest substep' if k > 1 else ''})")
     if c.run.output_interval < s.dt:
         raise ConfigError("run.output_interval", c.run.output_interval, f"must be >= solver.dt = {s.dt:g}")
     last_row = c.run.end_time - min(c.run.output_interval, c.run.end_time) / 2  # mid-time of the last series row

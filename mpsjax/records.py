@@ -69,7 +69,7 @@ class Record:
         its good steps.  Returns the new rows."""
         s, m, dt = self.stats, self.m, self.dt
         n_rows = n_ok // m if failed else math.ceil(n_valid / m)
-        sub = np.asarray(obs.substeps) if hasattr(obs, "substeps") else np.ones(len(obs.probes), np.int64)
+        sub = np.asarray(obs.substeps)
         rows = []
         for k in range(n_rows):
             sl = slice(k * m, min((k + 1) * m, n_ok))
