@@ -80,8 +80,9 @@ def static_of(cfg: Config, sc: scene_mod.Scene, spec: neighbors.NeighborSpec) ->
         checks=Checks(cfl_max=s.cfl_max, speed_max=speed_bound(cfg, sc)),
         probe=ProbeOptions(radius=cfg.probe.radius * l0, particles=cfg.probe.particles),
         baffle_windows=tuple(scene_mod.hidden_window(b.length, b.thickness, l0) for b in cfg.baffles),
-        time_step=TimeStepOptions(control=s.dt_control, cfl_target=s.cfl_target,
-                                  max_substeps=s.max_substeps if s.dt_control == "cfl" else 1, gamma=s.substep_gamma))
+        # a fixed step reads none of the control's settings: one Static (one compilation) for any of them
+        time_step=TimeStepOptions(control="cfl", cfl_target=s.cfl_target, max_substeps=s.max_substeps,
+                                  gamma=s.substep_gamma) if s.dt_control == "cfl" else TimeStepOptions())
 
 
 MULTIGRID_MIN_PARTICLES = 4000  # solver.cg_preconditioner = 'auto': multigrid from this many active particles

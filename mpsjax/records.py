@@ -184,7 +184,7 @@ class Record:
 
     def load_json(self, d: dict, rows: list[list[float]]) -> None:
         """Restore statistics saved by :meth:`to_json` and the rows written up to then."""
-        self.stats = self.stats | {k: (np.asarray(v, np.float64) if k in self.ARRAYS else v) for k, v in d.items()}
+        self.stats = {k: (np.asarray(v, np.float64) if k in self.ARRAYS else v) for k, v in d.items()}
         self.rows = [list(map(float, r)) for r in rows]
 
     def copy(self) -> "Record":
