@@ -106,6 +106,9 @@ def _parser() -> argparse.ArgumentParser:
     o.add_argument("--starts", default="3", help="a count (spread inside the bounds) or v1,v2,...")
     o.add_argument("--iters", type=int, default=15)
     o.add_argument("--lr", type=float, default=None, help="Adam step, parameter units (default (hi - lo)/10)")
+    o.add_argument("--min-z", type=float, default=2.0,
+                   help="take Adam's step whole where |grad/stderr| >= this, scaled down to half of it, held below "
+                        "(default %(default)s; 0: off)")
     o.add_argument("--overwrite", action="store_true", help="replace the optimisation already in --out")
     cpu_devices_arg(o)
     from .bench import add_arguments as bench_arguments  # noqa: E402  (argparse only: bench imports jax lazily below)
@@ -317,6 +320,8 @@ def _check_design_args(args, cfg) -> dict:
             raise ConfigError("--iters", args.iters, "must be >= 1")
         if args.lr is not None and not args.lr > 0:
             raise ConfigError("--lr", args.lr, "must be > 0 (parameter units)")
+        if not args.min_z >= 0:
+            raise ConfigError("--min-z", args.min_z, "must be >= 0 (0: every step taken whole)")
     return extra
 
 
@@ -346,13 +351,14 @@ def _design(args, cfg, extra) -> int:
     res = optimize.optimize(cfg, args.param, extra["objective"], extra["bounds"], extra["starts"], iters=args.iters, lr=args.lr,
                             out_dir=args.out,
                             progress=cfg.run.progress, estimator=args.estimator, sigma=args.sigma, pairs=extra["pairs"],
-                            seeds=extra["seeds"], window_s=args.window_s)
+                            seeds=extra["seeds"], window_s=args.window_s, min_z=args.min_z)
     if args.out is not None:
         import os
 
         plot.optimizer_history(res, os.path.join(args.out, "history.png"))
     print(json.dumps({"best": res["best"], "final": res["final"], "estimator": res["estimator"],
-                      "cost_forward_runs": res["cost_forward_runs"], "warnings": res["warnings"], "wall_s": res["wall_s"]}))
+                      "cost_forward_runs": res["cost_forward_runs"], "warnings": res["warnings"], "stopped": res["stopped"],
+                      "wall_s": res["wall_s"]}))
     return 0 if res["best"] is not None else 3
 
 

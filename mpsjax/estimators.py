@@ -7,7 +7,7 @@ Each estimator returns, per design point h (a value of one traced key), an :clas
 realisation gives no spread), ``dof`` (its degrees of freedom: a 95 % interval is
 grad +- t_{0.975, dof} stderr, Student's t, since a few pairs or seeds estimate it),
 ``value_stderr``, ``cost_forward_runs`` (forward-run equivalents:
-primal member-runs, a tangent counted as :data:`TANGENT_COST` of one), ``members``, ``status``
+primal member-runs, a tangent counted as :data:`TANGENT_COST` of one, by estimator), ``members``, ``status``
 and ``warnings``.  Status: 'ok'; 'unstable' (a run failed a check); 'diverged' (the runs
 finished but a tangent left the floating-point range: no gradient is reported).
 
@@ -46,9 +46,12 @@ from .traced import member_configs
 ESTIMATORS = ("exact", "smoothed", "windowed")
 EXACT_HORIZON_S = 1.0  # s of differentiated time (relaxed start + run) within which forward and reverse
 # mode were shown to equal finite differences (experiments/gradient_horizon.py: 0.5-2 s, by scene)
-TANGENT_COST = 0.9  # forward-run equivalents of one tangent direction beside its primal: a forward-mode
-# member-run cost 1.9 primal member-runs (Case 2, l0 = 0.03, 10 s, 2 CPU devices: 12 forward-mode members
-# 472 s against 48 primal members 1005 s; experiments/results/design/README.md)
+TANGENT_COST = {"exact": 0.9, "windowed": 1.8}  # forward-run equivalents of one tangent direction beside
+# its primal, measured on the estimator each applies to (Case 2, l0 = 0.03, 10 s, 2 CPU devices, one
+# session; primal: the smoothed estimator's 48 members in 1005 s, 20.9 s each): exact, 12 forward-mode
+# members in 472 s = 1.88 primal member-runs each; windowed (tangents restarted every window), 12 members
+# in 680 / 707 / 721 s at W = 0.5 / 0.25 / 0.1 s = 2.70 / 2.81 / 2.87 each (the restarts' extra work).
+# experiments/results/design/README.md's cost table; reverse mode uses the exact figure.
 DEFAULT_PAIRS = 4
 DEFAULT_WINDOW_S = 0.5
 
@@ -112,8 +115,8 @@ def cost(estimator: str, members: int, mode: str = "forward", directions: int = 
     if estimator == "smoothed":
         return float(members)
     if mode == "reverse":
-        return members * (2.0 + TANGENT_COST)
-    return members * (1.0 + directions * TANGENT_COST)
+        return members * (2.0 + TANGENT_COST["exact"])
+    return members * (1.0 + directions * TANGENT_COST[estimator])
 
 
 def horizon_warnings(cfg: Config, estimator: str, window_s: float | None = None) -> list[str]:
@@ -264,12 +267,12 @@ def _seeded(problem, key, obj, at, estimator, seeds, window_s, mode, devices, pr
         samples = {"grad": [r.grad[0] if r.grad is not None else None for r in rs], "value": [r.value for r in rs]}
         if not finished:
             out.append(_estimate(*args, status="unstable", message=rs[0].message))
-        elif len(ok) < len(finished):  # the runs finished; their tangent left the floating-point range
+        elif len(ok) < len(finished):  # the runs finished; their derivative is not finite
             v, vse = _mean_se([r.value for r in finished])
+            bad = [r.message for r in finished if r.status == "diverged"]
             out.append(_estimate(*args, status="diverged", value=v, value_stderr=vse, samples=samples,
-                                 message=f"the tangent overflowed ({cfg.solver.precision}) in {len(finished) - len(ok)} of "
-                                         f"{len(finished)} realisation(s): the derivative grew past the floating-point range "
-                                         f"over {horizon:g} s of differentiated time (chaotic growth); no gradient is reported"))
+                                 message=f"{len(bad)} of {len(finished)} realisation(s) finished with a derivative that is not "
+                                         f"finite over {horizon:g} s of differentiated time ({bad[0]})"))
         else:
             g, se = _mean_se([r.grad[0] for r in ok])
             v, vse = _mean_se([r.value for r in ok])

@@ -75,8 +75,10 @@ def _checked(values, value, grad, status, message, precision, **kw) -> Gradient:
     """A Gradient whose non-finite derivative (a tangent past the floating-point range) is
     reported as 'diverged' with no gradient, never as NaN."""
     if status == "ok" and not all(math.isfinite(g) for g in grad):
-        return Gradient(values, value, None, "diverged", f"the tangent overflowed: the derivative grew past the "
-                        f"floating-point range ({precision}); no gradient is reported", **kw)
+        what = "/".join(sorted({"nan" if math.isnan(g) else "inf" for g in grad if not math.isfinite(g)}))
+        return Gradient(values, value, None, "diverged", f"the derivative is not finite ({what}, {precision}) though the "
+                        "run finished: most likely the tangent grew past the floating-point range (chaotic growth), "
+                        "but a nan can also be a bug; no gradient is reported", **kw)
     return Gradient(values, value, grad if status == "ok" else None, status, message, **kw)
 
 

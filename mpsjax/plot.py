@@ -123,8 +123,9 @@ def phase_label(t: float, omega: float) -> str:
 
 
 def optimizer_history(res: dict, path: str) -> None:
-    """Two panels against iteration, one line per start: the parameter and the objective.
-    res: the dict of :func:`mpsjax.optimize.optimize`."""
+    """Two panels against iteration, one line per start: the parameter (open squares where the
+    significance rule held or shrank the next step) and the objective.  res: the dict of
+    :func:`mpsjax.optimize.optimize`."""
     hist = res["history"]
     starts = sorted({h["start"] for h in hist})
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.5, 5.5), sharex=True)
@@ -136,6 +137,10 @@ def optimizer_history(res: dict, path: str) -> None:
         bad = [h for h in rows if h["status"] != "ok"]
         if bad:
             a1.plot([h["iteration"] for h in bad], [h["param"] for h in bad], "x", color="red")
+        held = [h for h in rows if str(h.get("action", "")).startswith(("held", "shrunk"))]
+        if held:  # the significance rule held or shrank the step after these evaluations
+            a1.plot([h["iteration"] for h in held], [h["param"] for h in held], "s", mfc="none", ms=7, color="0.3",
+                    label="step held or shrunk (|z| < min_z)" if s == starts[0] else None)
     lo, hi = res["bounds"]
     for v in (lo, hi):
         a1.axhline(v, color="gray", lw=0.6, ls="--")

@@ -86,7 +86,8 @@ def test_every_estimator_reports_a_standard_error_and_its_cost(smoothed_run):
     for r in (sm[0], ex, wi):
         assert r.status == "ok" and math.isfinite(r.grad) and math.isfinite(r.stderr) and r.stderr > 0
         assert r.cost_forward_runs > 0 and "warnings" in r.as_dict()
-    assert ex.cost_forward_runs == 2 * (1 + estimators.TANGENT_COST)
+    assert ex.cost_forward_runs == 2 * (1 + estimators.TANGENT_COST["exact"])
+    assert wi.cost_forward_runs == 2 * (1 + estimators.TANGENT_COST["windowed"]) > ex.cost_forward_runs
     (one,), prob = estimators.estimate(prob, KEY, obj, [0.15], "exact")  # one realisation: no spread to report
     assert one.stderr is None and "--seeds" in one.stderr_note
     assert not ex.warnings  # 0.2 s differentiated: inside the horizon
