@@ -120,8 +120,11 @@ def load_levels(out: str):
 
 
 def _span(values) -> str:
+    """The heights of a set: listed when few, else their range and count (a set need not be contiguous)."""
     v = sorted(values)
-    return "-" if not v else (f"{v[0]:.3f}" if len(v) == 1 else f"{v[0]:.3f}-{v[-1]:.3f} ({len(v)})")
+    if len(v) <= 4:
+        return ", ".join(f"{x:.3f}" for x in v) or "-"
+    return f"{v[0]:.3f}-{v[-1]:.3f} ({len(v)} heights)"
 
 
 def cmd_analyse(a) -> int:
@@ -167,6 +170,8 @@ def cmd_analyse(a) -> int:
             s = search.surrogate_of(upto, spec, BOUNDS)
             con, prob = surrogate.credible_minimisers(s, GRID, l0)
             cred = [float(x) for x in GRID[con]]
+            ran_here = np.array(sorted({r["value"] for r in rows}))
+            unexplored = [x for x in cred if np.min(np.abs(ran_here - x)) > BRACKET + 1e-9]
             nb = lambda side: ans[side]  # noqa: E731
             rows_md.append({
                 "l0": f"{l0:g}", "members": len(rows), "best": f"{ans['best']:.3f}",
@@ -176,10 +181,11 @@ def cmd_analyse(a) -> int:
                 "bracketed": ("yes, z >= 2 both sides" if ans["bracketed_significant"] else "yes" if ans["bracketed"] else "NO"),
                 "not_ruled_out": _span(ans["not_ruled_out"]), "credible": _span(cred),
                 "mode": f"{GRID[int(np.argmax(prob))]:.3f}",
+                "unexplored": _span(unexplored) if unexplored else "none",
                 "se_gap": f"{ans['se_over_gap']:.2f}" if np.isfinite(ans["se_over_gap"]) else "-",
                 "need": ans["seeds_needed"] if ans["seeds_needed"] is not None and ans["seeds_needed"] < 10 ** 6 else "-",
                 "std": f"{ans['pooled_std']:.0f}"})
-            per_level.append({**ans, "l0": l0, "credible": cred, "mode": float(GRID[int(np.argmax(prob))]),
+            per_level.append({**ans, "l0": l0, "credible": cred, "unexplored": unexplored, "mode": float(GRID[int(np.argmax(prob))]),
                               "p_min": prob.tolist()})
             t = search.level_table(rows, spec)
             half = search.t975(t["dof"]) * t["se"]
@@ -195,7 +201,9 @@ def cmd_analyse(a) -> int:
             "l0, m": "l0", "member-runs": "members", "best height, m": "best", "its mean, Pa, 95 %": "mean",
             "neighbour below: diff, Pa": "below", "neighbour above: diff, Pa": "above", "bracketed": "bracketed",
             "not ruled out (this level), m": "not_ruled_out", "surrogate: most probable, m": "mode",
-            "surrogate: 95 % credible set, m": "credible", "pooled std, Pa": "std", "se / decided gap": "se_gap",
+            "surrogate: 95 % credible set, m": "credible",
+            "of it, not run at this level (further than 0.0167 m from a run height), m": "unexplored",
+            "pooled std, Pa": "std", "se / decided gap": "se_gap",
             "seeds for se <= gap / 3": "need"}), ""]
         # what holds at every level
         finest = per_level[-1]
@@ -203,12 +211,15 @@ def cmd_analyse(a) -> int:
         common = set(finest["credible"])
         for p in per_level:
             common &= set(p["credible"]) | set(p["not_ruled_out"])
-        holds.append(("the finest level's best lies in every level's credible set or not-ruled-out set",
-                      all(finest["best"] in set(p["credible"]) | set(p["not_ruled_out"]) for p in per_level)))
+        near = lambda x, pool: bool(pool) and min(abs(x - y) for y in pool) <= BRACKET / 2 + 1e-9  # noqa: E731
+        holds.append(("the finest level's best lies (within half a coarse spacing) in every level's credible set or "
+                      "not-ruled-out set", all(near(finest["best"], p["credible"] + p["not_ruled_out"]) for p in per_level)))
         holds.append(("every level's best lies within one coarse spacing (0.0167 m) of the finest level's",
                       all(abs(p["best"] - finest["best"]) <= BRACKET + 1e-9 for p in per_level)))
         holds.append(("the finest level's minimum is bracketed (both neighbours higher)", finest["bracketed"]))
         holds.append(("... with both differences significant (z >= 2)", finest["bracketed_significant"]))
+        holds.append(("the surrogate rules out, at the finest level, every height not run there",
+                      not finest["unexplored"]))
         ran = {}
         for p in per_level:
             for v in p["values"]:

@@ -114,7 +114,8 @@ def test_optimizer_with_the_smoothed_estimator_stays_in_bounds_and_counts_cost(t
     lo, hi = 0.1, 0.2
     res = optimize.optimize(cfg, KEY, objectives.parse(cfg, OBJ), (lo, hi), starts=[0.11, 0.19], iters=2,
                             estimator="smoothed", pairs=2,
-                            sigma=0.01, lr=0.2, out_dir=str(tmp_path))  # a large step: the bounds must hold it
+                            sigma=0.01, lr=0.2, out_dir=str(tmp_path),  # a large step: the bounds must hold it
+                            min_z=0)  # every step whole (the significance rule: test_optimize)
     assert all(lo <= h["param"] <= hi for h in res["history"])
     assert res["cost_forward_runs"] == 3 * 2 * 4  # 3 evaluations x 2 starts x 2 pairs x 2 sides
     assert res["best"] is not None and res["best"]["stderr"] is not None
