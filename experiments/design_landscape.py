@@ -9,6 +9,8 @@ checkpoints), run data under --runs, results under --out:
     python experiments/design_landscape.py estimate --estimator smoothed --pairs 4
     python experiments/design_landscape.py estimate --estimator windowed --window-s 0.5 --seeds 2
     python experiments/design_landscape.py estimate --estimator exact --seeds 2
+    python experiments/design_landscape.py estimate --heights 0.15 --pairs 8 --name power_0.15
+    python experiments/design_landscape.py estimate --heights 0.2 --pairs 16 --name power_0.2   # (POWER)
     python experiments/design_landscape.py optimize --starts 3 --iters 4 --pairs 2
     python experiments/design_landscape.py confirm --l0 0.01
     python experiments/design_landscape.py analyse
@@ -47,6 +49,14 @@ LEVELS = {0.03: {"solver.dt": 1.5e-3, "baffles.0.thickness": 0.015},
           0.02: {"solver.dt": 1.0e-3, "baffles.0.thickness": 0.014},
           0.01: {"solver.dt": 5.0e-4, "baffles.0.thickness": 0.014}}
 EST_HEIGHTS = (0.09, 0.125, 0.15, 0.2, 0.225, 0.26)
+# The power check, chosen before it ran (from the 4-pair run and the l0 = 0.03 landscape): heights where
+# the reference slope is significant (|z| >= 4) and the 4-pair estimate was not (|z| = 0.34, 1.05), with
+# the pairs that (2 s_pair / |slope|)^2 asks for there: 8 at 0.15 m, 16 at 0.2 m.
+POWER = ((0.15, 8), (0.2, 16))
+# Results edited by hand after their runs (commit 5199c64), with no note at the time; analyse says so
+# for as long as the edited file (written before the library reported z) is the one in use.
+HAND_EDITED = {"est_exact_l0_0.03.json": "a NaN gradient rewritten as status 'diverged', and 'dof' added",
+               "est_windowed_W0.5_l0_0.03.json": "'dof' added"}
 SIGMA = 0.025  # m: the smoothing width (a tenth of the 0.05-0.30 m range; 1.5 sweep spacings)
 
 
@@ -105,7 +115,8 @@ def cmd_sweep(a) -> None:
 def cmd_estimate(a) -> None:
     from mpsjax import estimators, problem
 
-    name = f"est_{a.estimator}" + (f"_W{a.window_s:g}" if a.estimator == "windowed" else "") + f"_{tag(a.l0)}.json"
+    name = (f"est_{a.estimator}" + (f"_W{a.window_s:g}" if a.estimator == "windowed" else "")
+            + (f"_{a.name}" if a.name else "") + f"_{tag(a.l0)}.json")
     if (inputs := step_inputs(a, name)) is None:
         return
     cfg, obj, path = inputs
@@ -115,7 +126,8 @@ def cmd_estimate(a) -> None:
     res, _ = estimators.estimate(problem.build(cfg), KEY, obj, heights, a.estimator, sigma=SIGMA, pairs=a.pairs,
                                  seeds=seeds, window_s=a.window_s, progress=True)
     out = {"estimator": a.estimator, "objective": a.objective, "l0": a.l0, "window_s": a.window_s,
-           "sigma": SIGMA, "wall_s": time.perf_counter() - t0, "points": [r.as_dict() for r in res]}
+           "sigma": SIGMA, "wall_s": time.perf_counter() - t0, "points": [r.as_dict() for r in res],
+           **({"pairs_label": f"{a.name}, {a.pairs} pairs"} if a.name else {})}
     write_json(path, out)
     print(f"{path}: {out['wall_s']:.0f} s")
 
@@ -162,16 +174,11 @@ def member_objectives(sweep_dir: str) -> list[dict]:
     return out
 
 
-# Student's t, 97.5 % quantile, by degrees of freedom (an interval from a few pairs or seeds)
-T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228,
-        12: 2.179, 15: 2.131, 20: 2.086, 30: 2.042}
-
-
 def t975(dof: int) -> float:
-    """Student's t 97.5 % quantile for dof degrees of freedom (the next tabulated dof below; 1.96 past 30)."""
-    if dof < 1:
-        return float("inf")
-    return T975[max(k for k in T975 if k <= dof)] if dof <= 30 else 1.96
+    """Student's t 97.5 % quantile for dof degrees of freedom (:func:`mpsjax.search.t975`)."""
+    from mpsjax.search import t975 as quantile
+
+    return quantile(dof)
 
 
 def kernel_slope(h, J, at, sigma):
@@ -207,6 +214,23 @@ def bootstrap(h, J, fn, n=1000, seed=0):
     return np.array(out)
 
 
+def members_of(a, l0: float, folder: str) -> list[dict]:
+    """The members of the sweep folder, or, where it is not on this machine, the rows of the
+    committed landscape.csv at that l0 (written by an earlier analyse from the same series)."""
+    if os.path.isfile(os.path.join(folder, "sweep.csv")):
+        return member_objectives(folder)
+    path = os.path.join(a.out, "landscape.csv")
+    if not os.path.isfile(path):
+        return []
+    import csv
+
+    rows = [r for r in csv.DictReader(open(path)) if abs(float(r["l0"]) - l0) < 1e-12]
+    if rows:
+        print(f"{folder}: not here; l0 = {l0:g} members read from {path}", file=sys.stderr)
+    return [{"height": float(r["height"]), "seed": int(r["seed"]), "status": r["status"],
+             **{spec: float(r[spec]) for spec in OBJECTIVES}} for r in rows]
+
+
 def landscape_stats(mem, spec):
     ok = [m for m in mem if m["status"] == "ok"]
     h = np.array([m["height"] for m in ok])
@@ -230,12 +254,12 @@ def cmd_analyse(a) -> None:
 
     os.makedirs(a.out, exist_ok=True)
     main_dir = os.path.join(a.runs, tag(a.l0))
-    mem = member_objectives(main_dir)
+    mem = members_of(a, a.l0, main_dir)
     lines = []
     md = lambda rows, columns: lines.append(_common.markdown_table(rows, columns))  # noqa: E731
     # the landscape table, and the finer resolution's members where that sweep has finished
     conv_dir = os.path.join(a.runs, tag(0.02))
-    conv = member_objectives(conv_dir) if a.l0 != 0.02 and os.path.isfile(os.path.join(conv_dir, "sweep.csv")) else []
+    conv = members_of(a, 0.02, conv_dir) if a.l0 != 0.02 else []
     _common.write_csv([{"l0": f"{l0:g}", "height": f"{m['height']:g}", "seed": m["seed"], "status": m["status"],
                         **{s: f"{m.get(s, float('nan')):.2f}" for s in OBJECTIVES}}
                        for l0, mm in ((a.l0, mem), (0.02, conv)) for m in mm],
@@ -273,16 +297,29 @@ def cmd_analyse(a) -> None:
     # the estimators against the reference slope
     spec = a.objective
     h, J, u, means, counts, pooled = landscape_stats(mem, spec)
-    est_rows = []
-    for f in sorted(os.listdir(a.runs)):
-        if f.startswith("est_") and f.endswith(f"_{tag(a.l0)}.json"):
-            e = json.load(open(os.path.join(a.runs, f)))
-            if e["objective"] != spec:
-                continue
-            label = e["estimator"] + (f" W={e['window_s']:g} s" if e["estimator"] == "windowed" else "")
-            for p in e["points"]:  # the cost as the library counts it now (runs stored before a re-measured constant)
-                p["cost_forward_runs"] = estimators.cost(e["estimator"], p["members"], p.get("mode", "forward"))
-                est_rows.append((label, p))
+    est_rows, est_files = [], {}
+    for d in (a.out, a.runs):  # the committed copies, then this machine's runs (which replace them)
+        for f in sorted(os.listdir(d)) if os.path.isdir(d) else []:
+            if f.startswith("est_") and f.endswith(f"_{tag(a.l0)}.json"):
+                est_files[f] = os.path.join(d, f)
+    primal_s = None  # wall s per primal member-run: the smoothed estimator's (no tangent)
+    for f, path in sorted(est_files.items()):
+        e = json.load(open(path))
+        if e["estimator"] == "smoothed" and e.get("wall_s"):
+            primal_s = e["wall_s"] / sum(p["members"] for p in e["points"])
+    for f, path in sorted(est_files.items()):
+        e = json.load(open(path))
+        if e["objective"] != spec:
+            continue
+        label = e["estimator"] + (f" W={e['window_s']:g} s" if e["estimator"] == "windowed" else "") + (
+            f" ({e['pairs_label']})" if e.get("pairs_label") else "")
+        n_members = sum(p["members"] for p in e["points"])
+        for p in e["points"]:  # the cost as the library counts it now (runs stored before a re-measured constant)
+            p["cost_forward_runs"] = estimators.cost(e["estimator"], p["members"], p.get("mode", "forward"))
+            p["cost_measured"] = (e["wall_s"] / n_members * p["members"] / primal_s) if primal_s and e.get("wall_s") else None
+            if p.get("grad") is not None and p.get("stderr"):
+                p["z"] = p["grad"] / p["stderr"]
+            est_rows.append((label, p))
     at = np.array(sorted({p["at"] for _, p in est_rows})) if est_rows else np.array(EST_HEIGHTS)
     ref = kernel_slope(h, J, at, SIGMA)
     boot = bootstrap(h, J, lambda hh, jj: kernel_slope(hh, jj, at, SIGMA))
@@ -309,30 +346,70 @@ def cmd_analyse(a) -> None:
             overlap = bool(g + half >= lo[k] and g - half <= hi[k])
             v["sign_ok"] += int(bool(sign_ok))
             v["overlap"] += int(overlap)
+        z = p.get("z")
+        sig = z is not None and abs(z) >= 2
+        v["significant"] = v.get("significant", 0) + int(bool(checked and sig))
+        v["sign_sig_ok"] = v.get("sign_sig_ok", 0) + int(bool(checked and sig and sign_ok))
+        v["cost_measured"] = v.get("cost_measured", 0.0) + (p["cost_measured"] or 0.0)
         csv_rows.append({"estimator": label, "height": f"{p['at']:g}", "ref_slope": f"{ref[k]:.1f}", "ref_lo": f"{lo[k]:.1f}",
-                         "ref_hi": f"{hi[k]:.1f}", "grad": "" if g is None else f"{g:.1f}",
-                         "stderr": "" if g is None or se is None else f"{se:.1f}", "sign_checked": int(checked),
+                         "ref_hi": f"{hi[k]:.1f}", "ref_z": f"{ref[k] / ref_se[k]:.2f}", "grad": "" if g is None else f"{g:.1f}",
+                         "stderr": "" if g is None or se is None else f"{se:.1f}", "z": "" if z is None else f"{z:.2f}",
+                         "sign_checked": int(checked),
                          "sign_ok": "" if sign_ok is None else int(sign_ok), "overlap": int(overlap),
-                         "cost": f"{p['cost_forward_runs']:g}"})
-        md_rows.append({"estimator": label, "height": f"{p['at']:.3f}", "ref": f"{ref[k]:.0f} [{lo[k]:.0f}, {hi[k]:.0f}]",
+                         "cost": f"{p['cost_forward_runs']:g}",
+                         "cost_measured": "" if p["cost_measured"] is None else f"{p['cost_measured']:.2f}"})
+        md_rows.append({"estimator": label, "height": f"{p['at']:.3f}",
+                        "ref": f"{ref[k]:.0f} [{lo[k]:.0f}, {hi[k]:.0f}] (z {ref[k] / ref_se[k]:+.1f})",
                         "grad": f"none ({p['status']})" if g is None else f"{g:.0f}",
                         "stderr": "-" if g is None or se is None else f"{se:.0f}",
+                        "z": "-" if z is None else f"{z:+.2f}",
                         "sign": ("NO" if checked else "-") if g is None else ("-" if sign_ok is None else ("yes" if sign_ok else "NO")),
-                        "overlap": "yes" if overlap else "NO", "cost": f"{p['cost_forward_runs']:g}"})
+                        "overlap": "yes" if overlap else "NO", "cost": f"{p['cost_forward_runs']:g}",
+                        "cost_measured": "-" if p["cost_measured"] is None else f"{p['cost_measured']:.1f}"})
     _common.write_csv(csv_rows, os.path.join(a.out, "estimators.csv"),
-                      ["estimator", "height", "ref_slope", "ref_lo", "ref_hi", "grad", "stderr", "sign_checked", "sign_ok",
-                       "overlap", "cost"])
-    md(md_rows, {"estimator": "estimator", "height, m": "height", "reference slope, Pa/m [95 %]": "ref",
-                 "estimate, Pa/m": "grad", "stderr": "stderr", "sign ok (where reference beyond 2 se)": "sign",
-                 "intervals overlap": "overlap", "cost, forward-run equivalents": "cost"})
+                      ["estimator", "height", "ref_slope", "ref_lo", "ref_hi", "ref_z", "grad", "stderr", "z", "sign_checked",
+                       "sign_ok", "overlap", "cost", "cost_measured"])
+    md(md_rows, {"estimator": "estimator", "height, m": "height", "reference slope, Pa/m [95 %] (z)": "ref",
+                 "estimate, Pa/m": "grad", "stderr": "stderr", "z = estimate / stderr": "z",
+                 "sign ok (where reference beyond 2 se)": "sign",
+                 "intervals overlap": "overlap", "cost, forward-run equivalents (library)": "cost",
+                 "cost, measured (wall / primal member-run)": "cost_measured"})
     lines.append("")
     md([{"estimator": label, **v} for label, v in verdict.items()], {
         "estimator": "estimator", "points": "n", "sign agreement where checked": lambda v: f"{v['sign_ok']}/{v['checked']}",
+        "of those, estimate significant (|z| >= 2) and right": lambda v: f"{v['sign_sig_ok']}/{v['checked']}",
         "interval overlap": lambda v: f"{v['overlap']}/{v['n']} ({100 * v['overlap'] / v['n']:.0f} %)",
-        "cost per point, forward-run equivalents": lambda v: f"{v['cost'] / v['n']:g}"})
+        "cost per point, forward-run equivalents (library)": lambda v: f"{v['cost'] / v['n']:g}",
+        "cost per point, measured": lambda v: f"{v['cost_measured'] / v['n']:.1f}" if v["cost_measured"] else "-"})
+    for f, path in sorted(est_files.items()):
+        e = json.load(open(path))
+        if f in HAND_EDITED and not any("z" in p for p in e["points"]):
+            lines.append(f"\nRecords: `{f}` was edited by hand after its run (commit 5199c64: {HAND_EDITED[f]}); "
+                         "rerun its `estimate` command to replace it.\n")
+    lines.append("\nRandom signs would agree at all of 4 checked heights one time in 16: agreement counts only where "
+                 "the estimate itself is significant. Measured cost: the estimator run's wall time per member-run over the "
+                 "smoothed run's (primal members only), the same 2 CPU devices; the power check (labelled with --name) "
+                 "and the reruns of exact and windowed W = 0.5 s ran in a later session beside other work, so their "
+                 "measured cost compares different loads.\n")
+    # how many pairs a significant sign needs at this noise floor (the smoothed estimator's per-pair spread)
+    need = []
+    for label, p in est_rows:
+        if p.get("pairs") and p.get("stderr") and p.get("grad") is not None:
+            k = int(np.argmin(np.abs(at - p["at"])))
+            s_pair = p["stderr"] * math.sqrt(p["pairs"])
+            if abs(ref[k]) > 2 * ref_se[k]:
+                need.append({"estimator": label, "height": f"{p['at']:.3f}", "ref": f"{ref[k]:.0f}", "s_pair": f"{s_pair:.0f}",
+                             "pairs": p["pairs"], "need": math.ceil((2 * s_pair / abs(ref[k])) ** 2)})
+    if need:
+        lines.append("Pairs for a significant sign (|z| >= 2 at the reference slope): n >= (2 s_pair / |slope|)^2, s_pair "
+                     "= stderr sqrt(pairs) from the run (itself an estimate from its pairs):\n")
+        md(need, {"estimator": "estimator", "height, m": "height", "reference slope, Pa/m": "ref",
+                  "per-pair spread s_pair, Pa/m": "s_pair", "pairs run": "pairs", "pairs needed": "need"})
 
     # the optimiser
     opt_path = os.path.join(a.runs, f"opt_{tag(a.l0)}.json")
+    if not os.path.exists(opt_path):  # the committed copy
+        opt_path = os.path.join(a.out, f"opt_{tag(a.l0)}.json")
     if os.path.exists(opt_path):
         o = json.load(open(opt_path))
         best_mean = summary[o["objective"]]["best"]
@@ -344,11 +421,24 @@ def cmd_analyse(a) -> None:
                      f"Cost: {o['cost_forward_runs']:g} forward-run equivalents against the sweep's {len(mem)}.")
         within = [abs(x - best_mean) <= spacing + 1e-9 for x in finals]
         lines.append(f"Starts that end within one spacing of the best: {sum(within)}/{len(within)}.")
+        steps = [h for h in o["history"] if h["iteration"] < o["iterations"] and h.get("grad") is not None and h.get("stderr")]
+        weak = [h for h in steps if abs(h["grad"] / h["stderr"]) < 2]
+        lines.append(f"Gradients that steered a step: {len(steps)}; of them {len(weak)} had |z| = |g / stderr| < 2 "
+                     + ("(this run predates the significance rule: Adam stepped on all of them). " if "min_z" not in o else
+                        f"(held or shrunk by the significance rule, min_z = {o['min_z']:g}). ")
+                     + "Per start: " + "; ".join(
+                         f"start {s_}: " + " -> ".join(f"{h['param']:.3f} (J {h['objective']:.0f}, z {h['grad'] / h['stderr']:+.1f})"
+                                                       for h in o["history"] if h["start"] == s_ and h.get("stderr"))
+                         for s_ in sorted({h["start"] for h in o["history"]})) + ".")
         summary["optimize"] = {"finals": finals, "best": o["best"], "cost": o["cost_forward_runs"], "within": within}
     # the confirmation of the chosen height and its neighbours at a finer resolution
     for l0c in (0.01,):
         cdir = os.path.join(a.runs, f"confirm_{tag(l0c)}")
         if not os.path.isfile(os.path.join(cdir, "sweep.csv")):
+            lines.append(f"\n## Confirmation at l0 = {l0c:g}\n")
+            lines.append("Superseded by the multi-fidelity search, which runs l0 = 0.02, 0.014 and 0.01 with seeds and "
+                         "brackets: [../design_search/](../design_search/README.md). (The earlier confirmation, 3 member-runs "
+                         "of one realisation each at 0.233, 0.25 and 0.267 m, is in git history, commit 5199c64.)")
             continue
         cm = member_objectives(cdir)
         wall = json.load(open(os.path.join(cdir, "summary.json")))["wall_s"]
@@ -427,6 +517,7 @@ def main(argv=None) -> int:
     ap.add_argument("--estimator", default="smoothed")
     ap.add_argument("--objective", default="cyclepeak:P1")
     ap.add_argument("--pairs", type=int, default=4)
+    ap.add_argument("--name", default=None, help="estimate: a label in the result's file name (e.g. power)")
     ap.add_argument("--window-s", type=float, default=0.5)
     ap.add_argument("--starts", type=int, default=3)
     ap.add_argument("--iters", type=int, default=4)

@@ -18,7 +18,9 @@ def test_baffle_design_notebook_runs(monkeypatch):
     for i, cell in enumerate(nb["cells"]):
         if cell["cell_type"] == "code":
             exec(compile("".join(cell["source"]), f"baffle_design.ipynb cell {i}", "exec"), ns)
-    assert ns["opt"]["best"] is not None and ns["opt"]["cost_forward_runs"] == 2 * 2 * 2 * 2
+    evaluations = len({h["iteration"] for h in ns["opt"]["history"]})  # 1, where the significance rule stopped it
+    assert ns["opt"]["best"] is not None and ns["opt"]["cost_forward_runs"] == 2 * 2 * 2 * evaluations
+    assert all("action" in h and "z" in h for h in ns["opt"]["history"])
     assert all(m["status"] == "ok" for m in ns["res"]["members"])
     assert len({round(v, 6) for _, _, v in ns["live"]}) == len(ns["live"])  # every height and seed its own value
     assert ns["r"].stderr is not None and ns["r"].status == "ok"  # an estimators.Estimate
