@@ -154,24 +154,12 @@ def cmd_confirm(a) -> None:
 # ----------------------------------------------------------------------------- analysis
 def member_objectives(sweep_dir: str) -> list[dict]:
     """Each member of a sweep folder: height, seed, status, and every objective of OBJECTIVES from
-    its series.csv."""
-    from mpsjax import config, io, objectives
+    its series.csv (:func:`mpsjax.search.member_rows`)."""
+    from mpsjax import config, objectives, search
 
     cfg = config.load(os.path.join(sweep_dir, "config.toml"))
-    import csv
-
-    rows = list(csv.DictReader(open(os.path.join(sweep_dir, "sweep.csv"))))
-    out = []
-    for i, r in enumerate(rows):
-        m = {"height": float(r[KEY]), "seed": int(r.get("seed", 0)), "status": r["status"]}
-        if r["status"] == "ok":
-            ser = io.read_series(os.path.join(sweep_dir, "members", f"{i:03d}", "series.csv"))
-            P = np.stack([np.asarray(ser[p.name], float) for p in cfg.probes], axis=1)
-            t = np.asarray(ser["time"], float)
-            for spec in OBJECTIVES:
-                m[spec] = float(objectives.evaluate_rows(objectives.parse(cfg, spec), cfg, P, t))
-        out.append(m)
-    return out
+    rows = search.member_rows(sweep_dir, {s: objectives.parse(cfg, s) for s in OBJECTIVES}, cfg.l0, 0)
+    return [{"height": r["value"], "seed": r["seed"], "status": r["status"], **{s: r[s] for s in OBJECTIVES}} for r in rows]
 
 
 def t975(dof: int) -> float:

@@ -252,9 +252,9 @@ def plan_round(rows: list[dict], level: Level, specs, grid, bracket: float, boun
     if round_ >= level.max_rounds:
         return None
     grid = np.asarray(grid, float)
+    answers = [answer(rows, spec, bounds) for spec in specs]
     missing = []
-    for spec in specs:
-        a = answer(rows, spec, bounds)
+    for a in answers:
         if a["best"] is None:
             continue
         for side, sign in (("below", -1), ("above", 1)):
@@ -265,8 +265,7 @@ def plan_round(rows: list[dict], level: Level, specs, grid, bracket: float, boun
         return {"values": missing, "seeds": {x: list(range(1, level.seeds + 1)) for x in missing},
                 "why": "bracket: an evaluated neighbour on both sides of the best"}
     top = {}
-    for spec in specs:
-        a = answer(rows, spec, bounds)
+    for a in answers:
         need = a.get("seeds_needed")
         if a["best"] is None or need is None:
             continue
