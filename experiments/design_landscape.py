@@ -290,21 +290,14 @@ def cmd_analyse(a) -> None:
         for f in sorted(os.listdir(d)) if os.path.isdir(d) else []:
             if f.startswith("est_") and f.endswith(f"_{tag(a.l0)}.json"):
                 est_files[f] = os.path.join(d, f)
-    primal_s = None  # wall s per primal member-run: the smoothed estimator's (no tangent)
-    for f, path in sorted(est_files.items()):
-        e = json.load(open(path))
-        if e["estimator"] == "smoothed" and e.get("wall_s"):
-            primal_s = e["wall_s"] / sum(p["members"] for p in e["points"])
     for f, path in sorted(est_files.items()):
         e = json.load(open(path))
         if e["objective"] != spec:
             continue
         label = e["estimator"] + (f" W={e['window_s']:g} s" if e["estimator"] == "windowed" else "") + (
             f" ({e['pairs_label']})" if e.get("pairs_label") else "")
-        n_members = sum(p["members"] for p in e["points"])
         for p in e["points"]:  # the cost as the library counts it now (runs stored before a re-measured constant)
             p["cost_forward_runs"] = estimators.cost(e["estimator"], p["members"], p.get("mode", "forward"))
-            p["cost_measured"] = (e["wall_s"] / n_members * p["members"] / primal_s) if primal_s and e.get("wall_s") else None
             if p.get("grad") is not None and p.get("stderr"):
                 p["z"] = p["grad"] / p["stderr"]
             est_rows.append((label, p))
@@ -338,47 +331,43 @@ def cmd_analyse(a) -> None:
         sig = z is not None and abs(z) >= 2
         v["significant"] = v.get("significant", 0) + int(bool(checked and sig))
         v["sign_sig_ok"] = v.get("sign_sig_ok", 0) + int(bool(checked and sig and sign_ok))
-        v["cost_measured"] = v.get("cost_measured", 0.0) + (p["cost_measured"] or 0.0)
         csv_rows.append({"estimator": label, "height": f"{p['at']:g}", "ref_slope": f"{ref[k]:.1f}", "ref_lo": f"{lo[k]:.1f}",
                          "ref_hi": f"{hi[k]:.1f}", "ref_z": f"{ref[k] / ref_se[k]:.2f}", "grad": "" if g is None else f"{g:.1f}",
                          "stderr": "" if g is None or se is None else f"{se:.1f}", "z": "" if z is None else f"{z:.2f}",
                          "sign_checked": int(checked),
                          "sign_ok": "" if sign_ok is None else int(sign_ok), "overlap": int(overlap),
-                         "cost": f"{p['cost_forward_runs']:g}",
-                         "cost_measured": "" if p["cost_measured"] is None else f"{p['cost_measured']:.2f}"})
+                         "cost": f"{p['cost_forward_runs']:g}"})
         md_rows.append({"estimator": label, "height": f"{p['at']:.3f}",
                         "ref": f"{ref[k]:.0f} [{lo[k]:.0f}, {hi[k]:.0f}] (z {ref[k] / ref_se[k]:+.1f})",
                         "grad": f"none ({p['status']})" if g is None else f"{g:.0f}",
                         "stderr": "-" if g is None or se is None else f"{se:.0f}",
                         "z": "-" if z is None else f"{z:+.2f}",
                         "sign": ("NO" if checked else "-") if g is None else ("-" if sign_ok is None else ("yes" if sign_ok else "NO")),
-                        "overlap": "yes" if overlap else "NO", "cost": f"{p['cost_forward_runs']:g}",
-                        "cost_measured": "-" if p["cost_measured"] is None else f"{p['cost_measured']:.1f}"})
+                        "overlap": "yes" if overlap else "NO", "cost": f"{p['cost_forward_runs']:g}"})
     _common.write_csv(csv_rows, os.path.join(a.out, "estimators.csv"),
                       ["estimator", "height", "ref_slope", "ref_lo", "ref_hi", "ref_z", "grad", "stderr", "z", "sign_checked",
-                       "sign_ok", "overlap", "cost", "cost_measured"])
+                       "sign_ok", "overlap", "cost"])
     md(md_rows, {"estimator": "estimator", "height, m": "height", "reference slope, Pa/m [95 %] (z)": "ref",
                  "estimate, Pa/m": "grad", "stderr": "stderr", "z = estimate / stderr": "z",
                  "sign ok (where reference beyond 2 se)": "sign",
-                 "intervals overlap": "overlap", "cost, forward-run equivalents (library)": "cost",
-                 "cost, measured (wall / primal member-run)": "cost_measured"})
+                 "intervals overlap": "overlap", "cost, forward-run equivalents": "cost"})
     lines.append("")
     md([{"estimator": label, **v} for label, v in verdict.items()], {
         "estimator": "estimator", "points": "n", "sign agreement where checked": lambda v: f"{v['sign_ok']}/{v['checked']}",
         "of those, estimate significant (|z| >= 2) and right": lambda v: f"{v['sign_sig_ok']}/{v['checked']}",
         "interval overlap": lambda v: f"{v['overlap']}/{v['n']} ({100 * v['overlap'] / v['n']:.0f} %)",
-        "cost per point, forward-run equivalents (library)": lambda v: f"{v['cost'] / v['n']:g}",
-        "cost per point, measured": lambda v: f"{v['cost_measured'] / v['n']:.1f}" if v["cost_measured"] else "-"})
+        "cost per point, forward-run equivalents": lambda v: f"{v['cost'] / v['n']:g}"})
     for f, path in sorted(est_files.items()):
         e = json.load(open(path))
         if f in HAND_EDITED and not any("z" in p for p in e["points"]):
             lines.append(f"\nRecords: `{f}` was edited by hand after its run (commit 5199c64: {HAND_EDITED[f]}); "
                          "rerun its `estimate` command to replace it.\n")
     lines.append("\nRandom signs would agree at all of 4 checked heights one time in 16: agreement counts only where "
-                 "the estimate itself is significant. Measured cost: the estimator run's wall time per member-run over the "
-                 "smoothed run's (primal members only), the same 2 CPU devices; the power check (labelled with --name) "
-                 "and the reruns of exact and windowed W = 0.5 s ran in a later session beside other work, so their "
-                 "measured cost compares different loads.\n")
+                 "the estimate itself is significant. Costs are the library's count (estimators.TANGENT_COST: a tangent is "
+                 "0.9 primal member-runs in exact and 1.8 in windowed, measured on the runs of commit 5199c64 alone on the "
+                 "2 cores: 12 exact members 472 s, 12 windowed 680-721 s, 48 primal 1,005 s). The re-runs of exact and "
+                 "windowed W = 0.5 s and the power check ran later beside other work, and time nothing; the re-runs "
+                 "reproduce the stored values and gradients bitwise.\n")
     # how many pairs a significant sign needs at this noise floor (the smoothed estimator's per-pair spread)
     need = []
     for label, p in est_rows:
