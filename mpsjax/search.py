@@ -335,14 +335,17 @@ def run(levels, key: str, specs, grid, bounds, bracket: float, runs: str, out: s
         tag = f"l0_{level.l0:g}"
         csv_path = os.path.join(out, "levels", f"{tag}.csv")
         objs = {s: obj_mod.parse(level.cfg, s) for s in specs}
-        plan = plan_level(prior, level, specs, grid, bracket, bounds, coarse_grid)
         rounds = []
         json_path = csv_path[:-4] + ".json"
         if os.path.isfile(csv_path):
             rows = read_level(csv_path, specs)
             log(f"search: {tag} read back ({len(rows)} members)")
-            rounds = json.load(open(json_path))["rounds"] if os.path.isfile(json_path) else []
+            meta = json.load(open(json_path)) if os.path.isfile(json_path) else {}
+            rounds = meta.get("rounds", [])
+            # the plan as it was run; refitted only where the level file does not keep it
+            plan = meta.get("plan") or plan_level(prior, level, specs, grid, bracket, bounds, coarse_grid)
         else:
+            plan = plan_level(prior, level, specs, grid, bracket, bounds, coarse_grid)
             rows, r = [], 0
             spec_r = {"values": plan["values"], "seeds": {x: list(range(1, level.seeds + 1)) for x in plan["values"]},
                       "why": "the coarsest level's grid" if not prior else "the surrogate's contenders and brackets"}
@@ -352,8 +355,7 @@ def run(levels, key: str, specs, grid, bounds, bracket: float, runs: str, out: s
                 rdir = os.path.join(runs, tag, f"round_{r}")
                 wall = 0.0
                 for d in _run_round(level, key, spec_r["values"], spec_r["seeds"], rdir, progress):
-                    new_rows = member_rows(d, objs, level.l0, r)
-                    rows += new_rows
+                    rows += member_rows(d, objs, level.l0, r)
                     wall += _wall(d)
                 rounds.append({"round": r, "why": spec_r["why"], "values": spec_r["values"],
                                "seeds": {f"{x:g}": list(sd) for x, sd in spec_r["seeds"].items()},
