@@ -113,6 +113,10 @@ def pcg(matvec: Callable, b, x0, precond, tol, maxiter: int):
     psolve = _preconditioner(precond)
     bnorm = jnp.sqrt(jnp.vdot(b, b))
     thresh = (tol * bnorm) ** 2
+    # b = 0 (e.g. the tangent of a parameter that does not reach this step: a motion parameter
+    # during the relaxed start): x = 0 with no iteration.  From a nonzero warm start the loop
+    # would chase ||r|| <= 0 and end in 0/0.
+    x0 = jnp.where(bnorm > 0, x0, jnp.zeros_like(x0))
     r0 = b - matvec(x0)
     z0 = psolve(r0)
     rz0 = jnp.vdot(r0, z0)

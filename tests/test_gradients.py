@@ -71,3 +71,20 @@ def test_bundled_design_demo_is_the_tested_scene():
     from mpsjax import config
 
     assert config.load("design_demo", {"run.progress": False}) == design_config()
+
+
+def test_forward_mode_in_a_motion_parameter_after_a_relaxed_start():
+    """d(peak P1)/d(roll amplitude) with run.settle_time > 0.  The amplitude reaches no step of the
+    relaxed start (t < 0), so the pressure solve's tangent there has a zero right-hand side; its
+    CG, warm-started from the last pressure, used to end in 0/0 and every motion parameter's
+    forward-mode derivative came back NaN ('diverged').  Reference: the secant at 1e-6 degrees."""
+    key = "motion.roll_amplitude"
+    cfg = design_config(l0=0.04, baffles__0__thickness=0.04, run__end_time=0.05, run__settle_time=0.01,
+                        run__peak_after=0.01)
+    prob = problem.build(cfg)
+    obj = objectives.parse(cfg, "peak:P1")
+    (g,), _ = gradients.forward(prob, Design.of(cfg, [key]), obj)
+    res, _ = gradients.finite_difference(prob, key, obj, 1e-6)
+    assert g.status == "ok" and res["status"] == ["ok", "ok"]
+    assert abs(res["fd"]) > 0.1  # Pa per degree: a real slope
+    assert g.grad[0] == pytest.approx(res["fd"], rel=0.05)

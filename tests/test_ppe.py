@@ -30,6 +30,22 @@ def test_pcg_matches_dense_solve():
     assert int(info2.iterations) <= 2
 
 
+def test_zero_right_hand_side_from_a_warm_start():
+    """b = 0 (the tangent of a parameter that does not reach the step) from a nonzero warm start:
+    x = 0 exactly with no iteration, and a jvp through the solve in a zero direction is 0, not the
+    0/0 NaN that chasing ||r|| <= tol * 0 from the warm start ended in."""
+    st, pr, unknown, fw = _system()
+    matvec, diag = ppe.make_operator(pr, unknown, fw, st.ref.lap_coef, 0.0)
+    n = unknown.shape[0]
+    x0 = jnp.where(unknown, jnp.asarray(np.random.default_rng(1).normal(size=n)) * 1e3, 0.0)
+    x, info = ppe.solve(matvec, jnp.zeros(n), x0, diag, 1e-8, 1000)
+    assert int(info.iterations) == 0 and float(info.residual) == 0.0
+    assert np.all(np.asarray(x) == 0.0)
+    b = jnp.where(unknown, 1e4, 0.0)
+    _, dx = jax.jvp(lambda s: ppe.solve(matvec, s * b, x0, diag, 1e-8, 1000)[0], (1.0,), (0.0,))
+    assert np.all(np.isfinite(np.asarray(dx))) and np.all(np.asarray(dx) == 0.0)
+
+
 def test_gradient_through_solve_matches_finite_differences():
     """d/dtheta of sum(c * P(theta)), with theta in the source, the diagonal and the particle
     positions (through the kernel weights), from the adjoint solve equals central differences."""
