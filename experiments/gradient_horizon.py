@@ -1,6 +1,6 @@
 """Where design gradients stop being trustworthy: forward-mode AD against central finite
-differences of the smooth peak of P1 with respect to baffle height, as the horizon grows and as
-the smoothing temperature changes.
+differences of the smooth peak of P1 with respect to baffle height (or any traced --param), as
+the horizon grows and as the smoothing temperature changes.
 
 One forward-mode run (the tangent pushed through every step) and one two-member run (h - dh,
 h + dh) to the longest horizon give every shorter horizon too: the objective over a horizon T is
@@ -9,6 +9,9 @@ the smooth peak over [run.peak_after, T] of the same trajectory.  Writes
 ``gradient_horizon.png`` under --out, and prints the table.
 
     python experiments/gradient_horizon.py --max-horizon 10 --out experiments/results/gradient_horizon
+    python experiments/gradient_horizon.py --param motion.roll_amplitude --value 4 --ramp-time 0.5 \
+        --settle-time 0.5 --peak-after 0.2 --max-horizon 1.5 --horizons 0.5,0.75,1,1.25,1.5 \
+        --temperatures 50,500 --dh 0.006,0.03,0.06 --out experiments/results/gradient_horizon_amplitude
 """
 from __future__ import annotations
 
@@ -40,20 +43,27 @@ def main(argv=None):
     ap.add_argument("--temperatures", default="10,50,250")
     ap.add_argument("--dh", default="1e-7,1e-5,1e-3")
     ap.add_argument("--roll", type=float, default=2.0, help="roll amplitude, degrees")
+    ap.add_argument("--ramp-time", type=float, default=0.0, help="motion.ramp_time, s (0: impulsive start)")
+    ap.add_argument("--settle-time", type=float, default=0.05, help="run.settle_time, s")
+    ap.add_argument("--peak-after", type=float, default=0.02, help="start of every horizon's window, s")
+    ap.add_argument("--objective", default="peak:P1", help="peak:NAME or mean:NAME (the window ends at the horizon)")
+    ap.add_argument("--param", default=KEY, help="the design variable (a traced key, e.g. motion.roll_amplitude)")
+    ap.add_argument("--value", type=float, default=0.15, help="its value h0 (config units)")
     a = ap.parse_args(argv)
     T = a.max_horizon
     cfg = config.load(a.config, {"l0": a.l0, "baffles.0.thickness": max(0.014, a.l0), "baffles.0.height": 0.15,
-                                 "solver.dt": 1e-3 if a.l0 >= 0.015 else 5e-4, "run.end_time": T, "run.settle_time": 0.05,
-                                 "run.output_interval": 0.01, "run.peak_after": 0.02, "motion.roll_amplitude": a.roll,
-                                 "solver.precision": "float64", "run.progress": False})
+                                 "solver.dt": 1e-3 if a.l0 >= 0.015 else 5e-4, "run.end_time": T, "run.settle_time": a.settle_time,
+                                 "run.output_interval": 0.01, "run.peak_after": a.peak_after, "motion.roll_amplitude": a.roll,
+                                 "motion.ramp_time": a.ramp_time,
+                                 "solver.precision": "float64", "run.progress": False, a.param: a.value})
     horizons = [h for h in (float(v) for v in a.horizons.split(",")) if h <= T + 1e-9]
     temps = [float(v) for v in a.temperatures.split(",")]
     dhs = [float(v) for v in a.dh.split(",")]
     t0 = time.perf_counter()
-    prob, design = problem.build(cfg), Design.of(cfg, [KEY])
+    prob, design = problem.build(cfg), Design.of(cfg, [a.param])
     base, _ = design.params(prob.params)
     ad = gradients.design_run(prob, base, tangents=design.directions(prob.params, 1), progress=False)
-    h0 = 0.15
+    h0 = a.value
     vals = [v for dh in dhs for v in (h0 - dh, h0 + dh)]
     fd = gradients.design_run(prob, design.params(prob.params, np.array(vals)[:, None])[0], progress=False)
     wall = time.perf_counter() - t0
@@ -62,7 +72,7 @@ def main(argv=None):
     for H in horizons:
         n = int(round(H / dt))
         for tau in temps:
-            obj = objectives.parse(cfg, "peak:P1", window=(cfg.run.peak_after, H), temperature=tau)
+            obj = objectives.parse(cfg, a.objective, window=(cfg.run.peak_after, H), temperature=tau)
             f = lambda p, w: objectives.evaluate(obj, cfg, p[:n], w[:n])  # noqa: E731
             pr, wf = ad.steps["probes"][0], ad.steps["wall_force"][0]
             val, g = jax.jvp(f, (jnp.asarray(pr), jnp.asarray(wf)),
@@ -78,9 +88,9 @@ def main(argv=None):
             rows.append(row)
     _common.write_table(rows, [os.path.join(a.out, "gradient_horizon.csv")], {
         "horizon (s)": ("horizon_s", "g"), "tau (Pa)": ("temperature_Pa", "g"), "J (Pa)": ("value_Pa", ".1f"),
-        "AD (Pa/m)": ("ad_Pa_per_m", ".4g"), **{f"FD dh={dh:g}": (f"fd_{dh:g}", ".4g") for dh in dhs},
+        "AD (Pa per unit of --param)": ("ad_Pa_per_m", ".4g"), **{f"FD dh={dh:g}": (f"fd_{dh:g}", ".4g") for dh in dhs},
         **{f"gap dh={dh:g}": (f"gap_{dh:g}", ".2g") for dh in dhs}},
-        title=f"l0 = {a.l0}, roll {a.roll} deg, horizons to {T} s; runs took {wall:.0f} s")
+        title=f"l0 = {a.l0}, roll {a.roll} deg, ramp {a.ramp_time:g} s, settling {a.settle_time:g} s, {a.objective} over [{a.peak_after:g} s, horizon], {a.param} = {a.value:g}; runs took {wall:.0f} s")
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
