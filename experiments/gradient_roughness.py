@@ -83,12 +83,12 @@ VARIANTS = {
     "default_form": {"solver.gradient": "diff", "solver.gradient_correction": True,
                      "solver.wall_pressure_in_gradient": "excluded", "solver.collision_model": "dpc"},
 }
-DEFAULT_TAU = 50.0
+TAU = objectives.DEFAULT_TEMPERATURE  # 50 Pa
 # Objectives evaluated on every batch (from the stored per-step records: adding one reruns nothing).
 # (spec, temperature Pa, output interval s or None for the config's)
-OBJECTIVES = (("peak:P1", 50.0, None), ("peak:P2", 50.0, None), ("peak:P1", 500.0, None), ("peak:P2", 500.0, None),
-              ("peak:P1", 50.0, 0.05), ("peak:P2", 50.0, 0.05), ("mean:P1", 50.0, None), ("mean:P2", 50.0, None),
-              ("force:left", 50.0, None))
+OBJECTIVES = (("peak:P1", TAU, None), ("peak:P2", TAU, None), ("peak:P1", 500.0, None), ("peak:P2", 500.0, None),
+              ("peak:P1", TAU, 0.05), ("peak:P2", TAU, 0.05), ("mean:P1", TAU, None), ("mean:P2", TAU, None),
+              ("force:left", TAU, None))
 DEFAULT_RUNS = {"issue": ("study", "no_collision", "no_clamp", "no_shifting", "no_switches", "dpc", "ramp_0.5", "default_form"),
                 "ramp": ("study",), "ramp_amplitude": ("study",), "ramp_amplitude_nosettle": ("study",)}
 
@@ -138,7 +138,7 @@ def measure(cfg, ks, spacing, data, spec, temperature, interval):
     # how long the per-step P1 of the member one step up follows the tangent's prediction
     # (|dP - tangent * step| <= max(10 %, 1 Pa)): the linear horizon at that step, s after t = 0
     dP = data["probes"][ks.index(1), :, 0] - data["probes"][ks.index(0), :, 0] if 1 in ks else None
-    if dP is not None and spec == "peak:P1" and interval is None and temperature == DEFAULT_TAU:
+    if dP is not None and spec == "peak:P1" and interval is None and temperature == TAU:
         lin = data["dprobes"][:, 0] * spacing
         off = np.nonzero(~(np.abs(dP - lin) <= np.maximum(0.1 * np.abs(lin), 1.0)))[0]
         row["linear_until_s"] = float(off[0] * cfg.solver.dt) if off.size else float(len(dP) * cfg.solver.dt)
