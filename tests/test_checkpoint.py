@@ -101,6 +101,7 @@ def test_reference_checkpoints(reference):
     assert s["memory_estimate_bytes"] > 0
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_sigkill_then_resume_matches_uninterrupted(reference, tmp_path):
     """`mpsjax run` in a subprocess, SIGKILLed once two checkpoints exist, then `--resume`d: series.csv
     is the uninterrupted run's, character for character (float64 repr), and the peaks are equal."""

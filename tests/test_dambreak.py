@@ -13,6 +13,7 @@ from mpsjax.io import read_series
 from runs import CONFIGS
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_dambreak_front_koshizuka_oka(tmp_path, shared_data):
     """Surge front against Koshizuka & Oka (1996) (L = 0.146 m, Z = x/L, T = t sqrt(2 g / L)) at
     l0 = L/20, on the distance travelled Z - 1 (the error on Z itself is diluted by the column's
@@ -84,6 +85,7 @@ def lobovsky_fine(tmp_path_factory, shared_data):
     return _lobovsky(tmp_path_factory.mktemp("lobovsky_fine"), shared_data, 0.01)
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_dambreak_impact_time_lobovsky(lobovsky):
     """Impact time on the far wall against Lobovsky et al. (2014), J. Fluids Struct. 48 (H = 300 mm;
     tests/data/lobovsky2014_H300_pressure_*.csv): the first p > 0.1 rho g H at sensor 1 (3 mm above
@@ -95,6 +97,7 @@ def test_dambreak_impact_time_lobovsky(lobovsky):
         assert abs(sim["impact"] / ref["impact"] - 1) < 0.05, (p, sim, ref)
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_dambreak_volume_lobovsky(lobovsky):
     """The fluid-volume observable (mpsjax.probes.fluid_volume) in the Lobovsky dam break at
     l0 = 0.02, whose volume is the released column's, 0.6 m x 0.3 m = 0.18 m^2 per m of width: the

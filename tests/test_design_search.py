@@ -9,6 +9,7 @@ import os
 import sys
 
 import numpy as np
+import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "experiments"))
@@ -18,6 +19,7 @@ import design_search as ds  # noqa: E402
 from mpsjax import search  # noqa: E402
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_analyse_writes_each_levels_answer(tmp_path):
     rng = np.random.default_rng(0)
     truth = lambda h, l0, k: 3000 + k * 4e4 * (h - 0.2) ** 2 + 200 * math.log(0.03 / l0)  # noqa: E731

@@ -55,6 +55,7 @@ def smoothed_run():
     return cfg, res, prob
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_smoothed_estimator_equals_central_difference_of_its_members(smoothed_run):
     """The members are rerun by a sweep (same heights, same seeds); the least-squares slope of the
     smoothed objective over them, a weighted central difference, equals the estimator's."""
@@ -78,6 +79,7 @@ def test_smoothed_estimator_equals_central_difference_of_its_members(smoothed_ru
         assert r["stderr"] is not None and math.isfinite(r["stderr"]) and r["stderr"] >= 0
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_every_estimator_reports_a_standard_error_and_its_cost(smoothed_run):
     _, sm, prob = smoothed_run
     obj = objectives.parse(prob.cfg, OBJ)
@@ -98,6 +100,7 @@ def test_every_estimator_reports_a_standard_error_and_its_cost(smoothed_run):
     assert w == pytest.approx(1.25) and w > estimators.EXACT_HORIZON_S
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_windowed_with_one_window_is_exact_and_restarts_change_it():
     cfg = design_config(run__settle_time=0.0)
     design, obj, prob = Design.of(cfg, [KEY]), objectives.parse(cfg, OBJ), problem.build(cfg)

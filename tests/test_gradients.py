@@ -31,6 +31,7 @@ def fd():
     return res
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_forward_mode_matches_finite_difference(fd, capsys):
     """`mpsjax grad ... --mode forward` (in-process): JSON last line with value and grad."""
     args = ["grad", os.path.join(ROOT, "configs", "study_case2.toml"), "--param", KEY, "--objective", "peak:P1"]
@@ -73,6 +74,7 @@ def test_bundled_design_demo_is_the_tested_scene():
     assert config.load("design_demo", {"run.progress": False}) == design_config()
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_forward_mode_in_a_motion_parameter_after_a_relaxed_start():
     """d(peak P1)/d(roll amplitude) with run.settle_time > 0.  The amplitude reaches no step of the
     relaxed start (t < 0), so the pressure solve's tangent there has a zero right-hand side; its

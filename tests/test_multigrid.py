@@ -109,7 +109,7 @@ def test_gradient_through_multigrid_solve_matches_finite_differences():
     np.testing.assert_allclose(both, [float(loss(0.3)), float(loss(0.31))], rtol=1e-9)
 
 
-@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("dim", [2, pytest.param(3, marks=pytest.mark.slow)])  # 3-D: slow (the 10-minute budget)
 def test_run_with_multigrid_matches_jacobi(tmp_path, dim):
     """A short still-water run (the small tank, 2-D and a 3-D slab) with solver.cg_preconditioner =
     "multigrid" gives the Jacobi run's probe pressures to 1e-6 relative (both solve to 1e-10), in

@@ -119,7 +119,7 @@ def test_short_list_changes_nothing():
     np.testing.assert_allclose(a.p, b.p, rtol=1e-9, atol=1e-6)
 
 
-@pytest.mark.parametrize("scene_name", ["small tank", "rolled tank with a baffle"])
+@pytest.mark.parametrize("scene_name", ["small tank", pytest.param("rolled tank with a baffle", marks=pytest.mark.slow)])  # slow: the 10-minute budget
 def test_verlet_skin_changes_nothing(scene_name):
     """A neighbour list kept while no particle has moved half its skin (Verlet 1967) gives the
     same steps as one rebuilt every step (float64; reference: solver.neighbor_skin = 0), with

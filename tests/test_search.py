@@ -62,6 +62,7 @@ def test_plan_round_adds_a_missing_neighbour_then_seeds():
     assert search.plan_round(rows, lv, ["J"], GRID, STEP, BOUNDS, 3) is None  # max_rounds
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_plan_level_runs_the_contenders_and_brackets_the_predicted_best():
     prior = rows_of(COARSE, [1, 2, 3])
     lv = search.Level(0.02, None, seeds=2, max_heights=5)

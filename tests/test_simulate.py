@@ -150,6 +150,7 @@ def test_rollout_equals_the_driver(rolled):
 SWAY = {"motion.kind": "sway", "motion.frequency": 6.0, "solver.precision": "float64", "solver.cg_tol": 1e-8}
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_cfl_control_splits_steps_into_the_fixed_steps():
     """solver.dt_control = 'cfl' on the small swaying tank (float64): steps of 2e-3 s forced into two
     substeps (cfl_target 1e-4) are the fixed run at 1e-3 s, to rounding (final positions within
@@ -179,6 +180,7 @@ def test_cfl_control_splits_steps_into_the_fixed_steps():
     assert np.abs(np.asarray(scaled["state"].pos) - np.asarray(fixed["state"].pos)).max() > 1e-9
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_cfl_control_members_split_alone():
     """Two members of one batch (sway 5 mm and 40 mm, cfl_target 0.006, up to 4 substeps): the
     gentle one never splits and the fast one does, each member equals its own run (final

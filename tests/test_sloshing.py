@@ -35,6 +35,11 @@ import pytest
 from mpsjax import analysis, scene, simulate, theory
 from mpsjax.io import read_series
 
+# Every test here rolls the tank for 3-8 s (the roll4/roll2 fixtures alone took 290 and 150 s of a
+# worker on a clean clone): the whole module is in the slow suite, beside the 3-D validation,
+# to keep the default suite inside its 10-minute budget on 2 cores (docs/measurements.md).
+pytestmark = pytest.mark.slow
+
 PROBES = theory.ROLL_CHECK_PROBES
 
 

@@ -27,6 +27,7 @@ def swept(tmp_path_factory):
     return cfg, sweep.sweep(cfg, "baffles.0.height", HEIGHTS, str(out)), out
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_sweep_equals_separate_runs(swept, tmp_path):
     """Each member's probe series equals a separate run of the config at that height."""
     cfg, res, out = swept
@@ -50,6 +51,7 @@ def test_sweep_equals_separate_runs(swept, tmp_path):
     assert max(p1) - min(p1) > 10.0
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_sweep_outputs(swept):
     cfg, res, out = swept
     lines = open(out / "sweep.csv").read().splitlines()
@@ -64,6 +66,7 @@ def test_sweep_outputs(swept):
     assert s["values"] == HEIGHTS and len(s["members"]) == 3 and s["failed"] == 0
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_unstable_member_is_reported_and_others_finish():
     """A member rolled hard and fast goes unstable; the gentle one finishes, as alone."""
     cfg = design_config(motion__frequency=25.0, solver__cfl_max=0.5, run__settle_time=0.02, run__end_time=0.12)
@@ -162,6 +165,7 @@ def test_two_processes_split_a_sweep_like_one(tmp_path):
     assert len(rows) == 5 and all(",ok," in r for r in rows[1:])
 
 
+@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_sweep_resumes_after_an_interruption(tmp_path, monkeypatch):
     """A sweep interrupted after its first checkpoint (here: the process dies in the second save)
     resumes with --resume: the members' series equal an uninterrupted sweep's row for row, and a
