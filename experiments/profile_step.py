@@ -14,7 +14,7 @@ the particles are off the lattice and moving), then, on that state:
 - the neighbour build, the pair geometry over the full list, one pressure matrix-vector product
   in JAX, and the same product as a compiled
   numba loop over the same neighbour table and weights (if numba is installed; it is not a
-  dependency of mpsjax: ``pip install numba`` to get this row).
+  dependency of mpsjax: ``pip install -e '.[bench]'`` to get this row).
 
 Prints a Markdown table and writes it as CSV (one row per item: ms median, q25, q75, share of
 the step).  Every number comes from the same process, so the ratios hold even on a busy machine.

@@ -53,6 +53,21 @@ def test_gradient_linear_and_laplacian_quadratic(dim, n):
     assert np.abs(g[~inner] - a).max() > 1e-3 * np.abs(a).max()
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_correction_matrix_falls_back_to_the_plain_operator(dim):
+    """Two particles alone: each sees one neighbour, so M_i is rank one (det 0) and the corrective
+    matrix is D * I exactly, the uncorrected operator (Khayyer & Gotoh 2011's guard), not an
+    inverse of a singular matrix."""
+    l0 = 0.01
+    pos = np.zeros((2, dim)); pos[1, 0] = l0
+    active = np.ones(2, bool)
+    spec = neighbors.allocate(pos, active, 4.0 * l0, pos.min(0) - l0, pos.max(0) + l0)
+    nl = neighbors.build(spec, jnp.asarray(pos), jnp.asarray(active))
+    pr = ops.pairs(jnp.asarray(pos), nl.idx, 2.1 * l0, 4.0 * l0)
+    cm = np.asarray(ops.correction_matrix(pr, jnp.ones_like(pr.w_nd), dim, 10.0, 0.01))
+    np.testing.assert_array_equal(cm, np.broadcast_to(dim * np.eye(dim), cm.shape))
+
+
 def test_number_density_and_surface_vector():
     """n = n0 and F = 0 in the interior; |F| = |F|0 on a flat free surface row."""
     l0, dim = 0.01, 2
