@@ -2,6 +2,12 @@
 
     python experiments/peers/ratio_still_tank.py [--rounds 3] [--dx 0.007] [--mps-dt 5e-4 7.5e-4]
                                                  [--preconditioner jacobi multigrid]
+                                                 [--mps-config study_case1|hydrostatic] [--precision float64]
+
+Like for like (issue 25: both float64, the same still tank and particle count):
+``--mps-config hydrostatic --precision float64`` puts mpsjax's bundled still tank
+(configs/hydrostatic.toml, the same 0.92 x 0.62 m tank and 0.31 m of water) at l0 = dx beside
+jax-sph's, both in float64.
 
 jax-sph cannot roll a tank (experiments/peers/README.md says why), so its side is the still
 reference tank (0.92 x 0.62 m, 0.31 m of water) at dx = l0, at the time step its own rule gives
@@ -55,13 +61,14 @@ def jaxsph_round(dx: float) -> dict:
 
 
 def mps_live(l0: float, dts: list[float], steps: int, precision: str = "float32",
-             warm: float = 0.1, preconditioners=("jacobi",)) -> tuple[dict, dict]:
-    """(live, failed): Case 1 at l0 for each (dt, CG preconditioner), compiled, from its state after
-    the config's relaxed start and ``warm`` s into the roll (bench.warmed: the state a real run
+             warm: float = 0.1, preconditioners=("jacobi",), name: str = "study_case1") -> tuple[dict, dict]:
+    """(live, failed): config ``name`` (Case 1's roll, or the still tank) at l0 for each (dt, CG
+    preconditioner), compiled, from its state after the config's relaxed start and ``warm`` s into
+    the run (bench.warmed: the state a real run
     reaches); failed maps a setting whose warm-up run stopped to why."""
     live, failed = {}, {}
     for dt, pc in [(dt, pc) for dt in dts for pc in preconditioners]:
-        cfg = config.load(str(_common.CONFIGS / "study_case1.toml"),
+        cfg = config.load(str(_common.CONFIGS / f"{name}.toml"),
                           {"l0": l0, "solver.dt": dt, "run.progress": False, "solver.precision": precision,
                            "solver.cg_tol": 1e-5 if precision == "float32" else 1e-8, "solver.cg_preconditioner": pc})
         n_steps = max(1, int(round(steps * 5e-4 / dt)))  # the same simulated time per chunk
@@ -93,12 +100,14 @@ def main(argv=None) -> int:
     ap.add_argument("--mps-dt", type=float, nargs="+", default=[5e-4, 7.5e-4])
     ap.add_argument("--steps", type=int, default=40, help="mpsjax steps per timed chunk at dt = 5e-4")
     ap.add_argument("--preconditioner", nargs="+", default=["jacobi"], choices=("jacobi", "multigrid"))
+    ap.add_argument("--mps-config", default="study_case1", choices=("study_case1", "hydrostatic"),
+                    help="mpsjax's side: Case 1's 8-degree roll, or the same still tank as jax-sph's")
     _common.add_common_args(ap, precision="float32", out=RES / "ratio_still_tank")
     a = ap.parse_args(argv)
     if not PEER_PY.exists():
         print(f"error: {PEER_PY} not found: run `bash experiments/peers/setup_jaxsph.sh` first", file=sys.stderr)
         return 2
-    live, failed = mps_live(a.dx, a.mps_dt, a.steps, a.precision, preconditioners=a.preconditioner)
+    live, failed = mps_live(a.dx, a.mps_dt, a.steps, a.precision, preconditioners=a.preconditioner, name=a.mps_config)
     rows = []
     for r in range(a.rounds):
         load0 = os.getloadavg()[0]
@@ -110,7 +119,7 @@ def main(argv=None) -> int:
                          "jaxsph_dt": js["dt"], "jaxsph_wall_s_per_sim_s": js_cost, "ratio": js_cost / cost,
                          "mps_fluid": live[key]["fluid"], "mps_total": live[key]["total"],
                          "jaxsph_fluid": int(js["particles_fluid"]), "jaxsph_total": int(js["particles_total"]),
-                         "loadavg_1min": load0})
+                         "mps_config": a.mps_config, "mps_precision": a.precision, "loadavg_1min": load0})
             print(f"round {r + 1}: mpsjax dt={key[0]:g} {key[1]} {cost:8.1f} wall s/sim s, CG {cg:.1f} it/step | jax-sph dt={js['dt']:.3g} "
                   f"{js_cost:8.1f} | ratio {js_cost / cost:5.1f}x (load {load0:.1f})", flush=True)
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
@@ -128,7 +137,7 @@ def main(argv=None) -> int:
         "mpsjax dt, s": ("dt", "g"), "CG preconditioner": "pc", "mpsjax wall s / sim s (median)": "mps", "jax-sph dt, s": "js_dt",
         "jax-sph wall s / sim s (median)": "js", "ratio, median (min-max over rounds)": "ratio", "mpsjax CG it/step": "cg",
         "particles mpsjax / jax-sph (fluid; total)": "n"}, missing="",
-        title=f"# mpsjax Case 1 ({a.precision}, configs/study_case1.toml) against jax-sph's still tank (float64), "
+        title=f"# mpsjax {'Case 1' if a.mps_config == 'study_case1' else 'still tank'} ({a.precision}, configs/{a.mps_config}.toml) against jax-sph's still tank (float64), "
               f"dx = l0 = {a.dx:g} m, {a.rounds} alternating rounds on one machine")
     return 0
 
