@@ -8,7 +8,9 @@ start, for ``--end-time`` simulated seconds, one run per setting:
 
 - resolution l0 in {0.02, 0.014, 0.01, 0.007, 0.005} m (float32, CG tolerance 1e-5, dt 5e-4 s);
 - at l0 = 0.01: CG tolerance 1e-3, 1e-4, 1e-6; dt 2.5e-4 and 1e-3 s; float64 (tolerance 1e-8);
-  a neighbour-list skin of 0.5 l0; 2 solid wall layers instead of the 4 that re_lap = 4 l0 reaches.
+  a neighbour-list skin of 0.5 l0; 2 solid wall layers instead of the 4 that re_lap = 4 l0 reaches;
+- today's fast settings at l0 = 0.02, 0.014, 0.01, 0.007: float32, multigrid, steps of 1.25e-3
+  with ``solver.dt_control = "cfl"`` (split where the flow asks for it).
 
 Per run: cost = wall seconds per simulated second, from an interleaved timing pass after the runs
 (:func:`cost_pass`: every setting warmed 0.1 s from an impulsive start, then ``--cost-repeats`` rounds
@@ -65,6 +67,11 @@ SETTINGS = {
     "l0=0.005 multigrid": {"l0": 0.005, "solver.cg_preconditioner": "multigrid"},
     # the setting of the 10x ratio against jax-sph (experiments/peers/ratio_still_tank.py)
     "l0=0.007 dt=7.5e-4 multigrid": {"l0": 0.007, "solver.dt": 7.5e-4, "solver.cg_preconditioner": "multigrid"},
+    # today's fast settings (issue 25; the design search's finer levels): float32, multigrid, steps
+    # of 1.25e-3 split by the cfl control where the flow asks for it (cfl_target 0.2)
+    **{f"l0={l0:g} multigrid dt=1.25e-3 cfl": {"l0": l0, "solver.dt": 1.25e-3, "solver.dt_control": "cfl",
+                                               "solver.cg_preconditioner": "multigrid"}
+       for l0 in (0.02, 0.014, 0.01, 0.007)},
 }
 REFERENCE = "l0=0.005"
 PROBES = ("P1", "P2")
@@ -205,7 +212,7 @@ def chart(rows: list[dict], path: str, peers) -> None:
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7, loc="upper right")
     axes[0].set_ylabel("wall seconds per simulated second (median, quartiles)")
-    fig.suptitle("Case 1 (8 deg roll, 4 rad/s), 2-D: blue = resolution ladder, orange = settings at l0 = 0.01",
+    fig.suptitle("Case 1 (8 deg roll, 4 rad/s), 2-D: blue = resolution ladder, orange = other settings (each named)",
                  fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
