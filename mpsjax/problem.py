@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from . import baffles as baffles_mod, motion as motion_mod, neighbors, probes, scene as scene_mod
+from . import baffles as baffles_mod, motion as motion_mod, neighbors, probes, result as result_mod, scene as scene_mod
 from .config import Config, ConfigError, motion_center
 from .regularisers import RegulariserOptions
 from .schedule import Schedule
@@ -290,12 +290,27 @@ def build(cfg: Config, spec: neighbors.NeighborSpec | None = None) -> Problem:
     return Problem(cfg, st, params, consts, sc)
 
 
-def regrow(st: Static, demand: neighbors.Demand) -> Static | None:
+def regrow(st: Static, demand: neighbors.Demand, codes=None, steps_axis: int = -1) -> Static | None:
     """The Static with neighbour buffers large enough for ``demand`` when it overflows those of
     ``st`` (:func:`mpsjax.neighbors.overflows`), else None: the one regrow helper of every path
     (the driver, reverse mode).  demand: host arrays with any leading axes (steps, members; set
-    the entries of members that are not to count to 0)."""
+    the entries of members that are not to count to 0).
+
+    codes: the steps' result codes (mpsjax.result.Result), the shape of each demand array, steps
+    along ``steps_axis``: where given, only the steps up to and including each member's first
+    failed step count.  The steps after a failure are thrown away, and a run that blows up asks
+    for hundreds of neighbours there (Case 1 at l0 = 0.007, float32, steps of 1.25e-3: a fluid
+    speed of 27 m/s at the third step, then a demand that re-allocated the list from 78 to 1,204
+    slots, recompiled and redid the chunk only to report the failure it had already seen; with
+    0.5 s of relaxed start, 2,930 slots and no row written in 10 minutes).  The failing step itself
+    still counts: its list may have overflowed, and then its failure is not to be trusted."""
     demand = neighbors.Demand(*(np.asarray(a) for a in demand))
+    if codes is not None:
+        codes = np.moveaxis(np.asarray(codes), steps_axis, -1)
+        bad = codes != result_mod.Result.OK
+        first = np.where(bad.any(-1), bad.argmax(-1), codes.shape[-1])
+        keep = np.arange(codes.shape[-1]) <= first[..., None]
+        demand = neighbors.Demand(*(np.where(np.moveaxis(keep, -1, steps_axis), a, 0) for a in demand))
     if not np.any(neighbors.overflows(st.spec, demand)):
         return None
     return st._replace(spec=neighbors.grow(st.spec, demand))

@@ -350,7 +350,7 @@ class BatchRun:
     def regrow(self, outcome: ChunkOutcome) -> bool:
         """True (after re-allocating the neighbour buffers for every member and rebuilding their
         lists) when a live member's demand overflowed in the chunk, which is then redone."""
-        st = regrow(self.st, outcome.demand)
+        st = regrow(self.st, outcome.demand, outcome.obs.result)  # a member's steps after its failure do not count
         if st is None:
             return False
         self.st = st

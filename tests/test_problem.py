@@ -160,3 +160,27 @@ def test_regrow_only_when_a_buffer_overflows():
     assert grown.spec.cell_capacity >= s.cell_capacity + 7
     assert not np.any(neighbors.overflows(grown.spec, neighbors.Demand(*(a.max() for a in over))))
     assert problem.regrow(grown, over) is None
+
+
+def test_regrow_ignores_the_steps_after_a_failure():
+    """problem.regrow with the steps' result codes: a member's demand after its first failed step
+    does not count (a blown-up state asks for hundreds of neighbours there: Case 1 at l0 = 0.007,
+    float32, steps of 1.25e-3 re-allocated from 78 to 1,204 slots after the failure at its third
+    step), the failing step's own demand does (its list may have overflowed), and another member's
+    overflow still regrows.  Shapes (members, steps), as the driver's chunk gives them."""
+    from mpsjax.result import Result
+
+    st = problem.split(config.loads(SMALL_TANK))[0]
+    K = st.spec.cell_capacity  # the cell occupancy: the one buffer overflows() tests with or without sections
+    ok, bad = int(Result.OK), int(Result.CFL)
+    demand = neighbors.Demand(*(np.ones((2, 4), np.int64) for _ in range(5)))
+    after = demand._replace(cell=np.array([[1, 1, 1, 10 * K], [1, 1, 1, 1]]))
+    codes = np.array([[ok, bad, bad, bad], [ok, ok, ok, ok]])
+    assert problem.regrow(st, after) is not None  # without the codes: the old behaviour
+    assert problem.regrow(st, after, codes) is None
+    at_failure = demand._replace(cell=np.array([[1, 10 * K, 1, 1], [1, 1, 1, 1]]))
+    assert problem.regrow(st, at_failure, codes).spec.cell_capacity >= 10 * K
+    other = demand._replace(cell=np.array([[1, 1, 1, 10 * K], [1, 1, 1, 2 * K]]))
+    grown = problem.regrow(st, other, codes)
+    assert 2 * K <= grown.spec.cell_capacity < 10 * K
+    assert problem.regrow(st, neighbors.Demand(*(a.T for a in after)), codes.T, steps_axis=0) is None
