@@ -1,5 +1,6 @@
 """Command line: ``mpsjax run CONFIG --out DIR [--set KEY=VALUE ...] [--resume | --overwrite]``,
-``mpsjax plot DIR``, ``mpsjax sweep``, ``mpsjax grad``, ``mpsjax optimize`` and ``mpsjax bench``.
+``mpsjax plot DIR``, ``mpsjax sweep``, ``mpsjax grad``, ``mpsjax optimize``, ``mpsjax search`` and
+``mpsjax bench``.
 
 CONFIG is a TOML file or the name of a bundled config (``hydrostatic``, ``dambreak``,
 ``study_validation``, ``study_case1`` ... ``study_case4``; ``mpsjax configs`` lists them).
@@ -10,6 +11,9 @@ CONFIG is a TOML file or the name of a bundled config (``hydrostatic``, ``dambre
   prints, as its last line, one JSON object with ``value`` and ``grad``.
 * ``mpsjax optimize CONFIG --param baffles.0.height --objective peak:P1 --bounds 0.05,0.30``:
   projected Adam from several starts in one vmapped call per iteration.
+* ``mpsjax search CONFIG --param baffles.0.height --values 0.05:0.30:16 --levels 0.03,0.02
+  --objective cyclepeak:P1 --out DIR``: the multi-fidelity search (:mod:`mpsjax.search`), level by
+  level; the same command continues an interrupted search.
 
 Exit codes: 0 ok, 2 bad input (one line naming the key, the value and what is allowed; also a
 run that would not fit in memory, an output folder that already holds a run, or a --resume whose
@@ -111,6 +115,30 @@ def _parser() -> argparse.ArgumentParser:
                         "(default %(default)s; 0: off)")
     o.add_argument("--overwrite", action="store_true", help="replace the optimisation already in --out")
     cpu_devices_arg(o)
+    se = sub.add_parser("search", help="multi-fidelity search over one traced parameter: a coarse level sweeps the "
+                                       "values with seeds, finer levels run only those it could not rule out")
+    common(se, True)
+    se.add_argument("--param", required=True, help="traced key, e.g. baffles.0.height")
+    se.add_argument("--values", required=True, help="the coarsest level's values, evenly spaced: start:stop:count "
+                                                    "(count >= 3); finer levels choose from a grid twice as dense")
+    se.add_argument("--levels", required=True, metavar="L0,L0,...", help="particle spacing of each level, coarse to fine, "
+                                                                        "e.g. 0.03,0.02,0.014")
+    se.add_argument("--objective", action="append", default=None, help="repeat for several (the first decides where a "
+                    "finer level must bracket): peak:PROBE, cyclepeak:PROBE, combined:W1*PROBE1+W2*PROBE2, mean:PROBE, "
+                    "force:left|right (default peak:P1)")
+    se.add_argument("--level-set", action="append", default=[], metavar="L0:KEY=VALUE",
+                    help="an override for one level only, e.g. 0.03:solver.dt=1.5e-3")
+    se.add_argument("--seeds", type=int, default=3, help="realisations per value at the coarsest level (default %(default)s)")
+    se.add_argument("--fine-seeds", type=int, default=2, help="realisations per value in a finer level's first round "
+                                                              "(default %(default)s)")
+    se.add_argument("--max-values", type=int, default=6, help="values a finer level runs at most, brackets aside (default %(default)s)")
+    se.add_argument("--max-seeds", type=int, default=4, help="seeds per value at most, after top-up rounds (default %(default)s)")
+    se.add_argument("--max-rounds", type=int, default=3, help="rounds per level at most: the first, then brackets and "
+                                                              "seed top-ups (default %(default)s)")
+    se.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")
+    se.add_argument("--overwrite", action="store_true", help="replace the search already in --out (the same "
+                    "command without it continues that search)")
+    cpu_devices_arg(se)
     from .bench import add_arguments as bench_arguments  # noqa: E402  (argparse only: bench imports jax lazily below)
 
     bench_arguments(sub.add_parser("bench", help="benchmark the step (see experiments/bench.py)"))
@@ -141,6 +169,8 @@ def _member_count(args, extra) -> int:
         if not (isinstance(extra, dict) and "values" in extra):
             return 1
         return len(extra["values"]) * len(extra.get("seeds") or [0])
+    if args.cmd == "search":
+        return len(extra["coarse"]) * args.seeds
     per_point = 1
     if isinstance(extra, dict) and getattr(args, "estimator", "exact") == "smoothed":
         per_point = 2 * extra.get("pairs", 1)
@@ -186,7 +216,11 @@ def main(argv=None) -> int:
             overrides = dict(parse_override(s) for s in args.set)
             cfg = load(args.config, overrides)
             extra = _check_design_args(args, cfg)
-            if args.cmd in ("run", "sweep", "optimize") and args.out is not None and not getattr(args, "distributed", False):
+            if args.cmd == "search":
+                from .search import claim  # light: no jax
+
+                claim(args.out, extra["record"], overwrite=args.overwrite)
+            elif args.cmd in ("run", "sweep", "optimize") and args.out is not None and not getattr(args, "distributed", False):
                 from .outputs import claim  # light: no jax
 
                 claim(args.out, overwrite=getattr(args, "overwrite", False), resume=getattr(args, "resume", False))
@@ -202,7 +236,7 @@ def main(argv=None) -> int:
     import jax  # after validation, so a typo costs no start-up
 
     jax.config.update("jax_enable_x64", True)
-    if args.cmd in ("sweep", "optimize", "grad") and not getattr(args, "distributed", False):
+    if args.cmd in ("sweep", "optimize", "grad", "search") and not getattr(args, "distributed", False):
         try:
             jax.config.update("jax_num_cpu_devices", cpu_device_count(args.cpu_devices, _member_count(args, extra)))
         except RuntimeError:  # JAX already started in this process (main() called from Python): its devices stay
@@ -217,6 +251,8 @@ def main(argv=None) -> int:
             return bench_main(args)
         if args.cmd == "run":
             return _run(args, cfg)
+        if args.cmd == "search":
+            return _search(args, extra)
         return _design(args, cfg, extra)
     except ConfigError as e:  # memory refusal, --resume against a different config, ...
         return _error(e)
@@ -268,6 +304,8 @@ def _check_design_args(args, cfg) -> dict:
     from .traced import member_configs, parse_values, traced_key
 
     extra = {}
+    if args.cmd == "search":
+        return _check_search_args(args, cfg)
     if args.cmd not in ("sweep", "grad", "optimize"):
         return extra
     keys = args.param if isinstance(args.param, list) else [args.param]
@@ -323,6 +361,71 @@ def _check_design_args(args, cfg) -> dict:
         if not args.min_z >= 0:
             raise ConfigError("--min-z", args.min_z, "must be >= 0 (0: every step taken whole)")
     return extra
+
+
+def _check_search_args(args, cfg) -> dict:
+    """`mpsjax search`'s arguments, validated (ConfigError naming them): {'levels': [search.Level],
+    'specs', 'coarse', 'grid', 'bounds', 'bracket', 'record' (what the output folder keeps to
+    know a continued search from another)}."""
+    from . import objectives, search
+    from .config import to_toml
+    from .traced import member_configs, parse_values, traced_key
+
+    traced_key(cfg, args.param)
+    if args.cpu_devices < 0:
+        raise ConfigError("--cpu-devices", args.cpu_devices, "must be >= 0 (0: one per core)")
+    coarse, grid, bounds, bracket = search.grids_of(parse_values(args.values))
+    l0s = search.parse_levels(args.levels)
+    sets = search.parse_level_sets(args.level_set, l0s)
+    for opt, v, lo in (("--seeds", args.seeds, 2), ("--fine-seeds", args.fine_seeds, 2), ("--max-values", args.max_values, 3),
+                       ("--max-seeds", args.max_seeds, 2), ("--max-rounds", args.max_rounds, 1)):
+        if v < lo:
+            why = {"--seeds": " (a level's noise needs two realisations of a value)",
+                   "--fine-seeds": " (a level's noise needs two realisations of a value)",
+                   "--max-values": " (the best and a neighbour on each side)"}.get(opt, "")
+            raise ConfigError(opt, v, f"must be >= {lo}{why}")
+    if args.max_seeds < max(args.seeds, args.fine_seeds):
+        raise ConfigError("--max-seeds", args.max_seeds, f"must be >= --seeds and --fine-seeds ({max(args.seeds, args.fine_seeds)})")
+    specs = list(dict.fromkeys(args.objective or ["peak:P1"]))
+    levels = []
+    overrides = dict(parse_override(x) for x in args.set)
+    for i, l0 in enumerate(l0s):
+        lcfg = load(args.config, {**overrides, "l0": l0, **sets[l0]})
+        member_configs(lcfg, args.param, [bounds[0], bounds[1]])
+        for sp in specs:
+            objectives.parse(lcfg, sp)
+        first = args.seeds if i == 0 else args.fine_seeds
+        levels.append(search.Level(l0, lcfg, first, len(coarse) if i == 0 else args.max_values, args.max_seeds,
+                                   args.max_rounds))
+    record = {"config": to_toml(cfg), "param": args.param, "values": coarse.tolist(), "levels": l0s,
+              "level_set": {f"{x:g}": v for x, v in sets.items() if v}, "objectives": specs,
+              "seeds": args.seeds, "fine_seeds": args.fine_seeds, "max_values": args.max_values,
+              "max_seeds": args.max_seeds, "max_rounds": args.max_rounds}
+    return {"levels": levels, "specs": specs, "coarse": coarse, "grid": grid, "bounds": bounds, "bracket": bracket,
+            "record": record}
+
+
+def _search(args, extra) -> int:
+    """`mpsjax search`: run (or continue) the search; each level's answer on stderr, all of them as
+    one JSON line on stdout and in --out/answer.json; exit 3 when a level has no member that ran."""
+    import os
+
+    from . import io, search
+
+    t0 = time.perf_counter()
+    log = (lambda m: print(f"mpsjax: [{time.perf_counter() - t0:6.0f} s] {m}", file=sys.stderr, flush=True))  # noqa: E731
+    res = search.run(extra["levels"], args.param, extra["specs"], extra["grid"], extra["bounds"], extra["bracket"],
+                     os.path.join(args.out, "runs"), args.out, coarse_grid=extra["coarse"],
+                     progress=not args.no_progress and extra["levels"][0].cfg.run.progress, log=log)
+    rep = search.report(res, extra["bounds"])
+    for lv in rep:
+        for sp, a in lv["answers"].items():
+            print(f"mpsjax: l0 = {lv['l0']:g}, {sp}: {search.describe(a)}", file=sys.stderr)
+    out = {"param": args.param, "bounds": list(extra["bounds"]), "levels": rep,
+           "members": sum(lv["members"] for lv in rep), "wall_s": time.perf_counter() - t0}
+    io.write_json_atomic(os.path.join(args.out, "answer.json"), out)
+    print(json.dumps(out))
+    return 3 if any(lv["members"] == lv["failed"] for lv in rep) else 0
 
 
 def _design(args, cfg, extra) -> int:

@@ -34,12 +34,15 @@ class Progress:
                             bar_format="{desc} {n:.3f}/{total:.3f} s |{bar}| {elapsed}<{remaining}{postfix}")
 
     def update(self, t: float, postfix: str = "") -> None:
+        """Move the bar to simulated time t, s (clipped to [0, end]; set, not added, so that rounding
+        never carries the count past the total)."""
         if not self.enabled:
             return
-        t = min(float(t), self.end)
+        t = min(max(float(t), 0.0), self.end)
         if postfix:
             self.bar.set_postfix_str(postfix, refresh=False)
-        self.bar.update(round(t - self.t, 6))
+        self.bar.n = min(round(t, 6), self.bar.total)
+        self.bar.update(0)
         self.t = t
 
     def stops(self, steps_done):
@@ -49,7 +52,10 @@ class Progress:
         ct = run.stats["chunk_times"]
         rate = f"{1 / ct[-1]:.1f} steps/s" if ct else ""
         M = run.M
-        self.update(run.slowest() * run.sched.dt, rate + (f", {int(run.alive[:M].sum())}/{M} running" if M > 1 else ""))
+        live = run.alive[:M]
+        # where every member has stopped, the bar stays where the furthest one got, not at the end
+        steps = run.slowest() if live.any() else int(run.steps_done[:M].max())
+        self.update(steps * run.sched.dt, rate + (f", {int(live.sum())}/{M} running" if M > 1 else ""))
 
     def close(self, run=None) -> None:
         if self.enabled:

@@ -280,6 +280,124 @@ def plan_round(rows: list[dict], level: Level, specs, grid, bracket: float, boun
     return None
 
 
+# ----------------------------------------------------------------------------- set-up (the command line's)
+def grids_of(values, refine: int = 2):
+    """From the coarsest level's values (evenly spaced, at least 3): (coarse (H,), grid
+    (refine (H - 1) + 1,) the values a finer level may run, bounds (lo, hi), bracket = the coarse
+    spacing).  ConfigError naming --values otherwise."""
+    v = np.asarray(values, float)
+    if len(v) < 3 or np.any(np.diff(v) <= 0) or not np.allclose(np.diff(v), v[1] - v[0], rtol=1e-6, atol=0.0):
+        raise ConfigError("--values", list(values), "must be at least 3 increasing, evenly spaced values "
+                                                    "(start:stop:count, count >= 3): the coarsest level's grid")
+    coarse = np.round(v, 9)
+    grid = np.round(np.linspace(v[0], v[-1], refine * (len(v) - 1) + 1), 9)
+    return coarse, grid, (float(v[0]), float(v[-1])), float(v[1] - v[0])
+
+
+def parse_levels(text: str) -> list[float]:
+    """'0.03,0.02,...' -> the levels' l0 (m), coarse to fine; ConfigError naming --levels otherwise."""
+    try:
+        l0s = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        l0s = []
+    if not l0s or any(not (0.001 <= x <= 0.1) for x in l0s) or any(b >= a for a, b in zip(l0s, l0s[1:])):
+        raise ConfigError("--levels", text, "must be particle spacings l0 in [0.001, 0.1] m, coarse to fine "
+                                            "(decreasing), e.g. 0.03,0.02")
+    return l0s
+
+
+def parse_level_sets(texts, l0s) -> dict:
+    """['L0:KEY=VALUE', ...] -> {l0: {key: value}} for levels in ``l0s``; ConfigError naming
+    --level-set otherwise."""
+    from .config import parse_override
+
+    out = {x: {} for x in l0s}
+    for t in texts:
+        head, sep, rest = t.partition(":")
+        try:
+            x = float(head)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise ConfigError("--level-set", t, "must be L0:KEY=VALUE, L0 one of --levels")
+        match = [y for y in l0s if abs(y - x) <= 1e-9]
+        if not match:
+            raise ConfigError("--level-set", t, f"names l0 = {x:g}, which is not one of --levels {', '.join(f'{y:g}' for y in l0s)}")
+        try:
+            k, v = parse_override(rest)
+        except ConfigError:
+            raise ConfigError("--level-set", t, "must be L0:KEY=VALUE, KEY a dotted config key, VALUE a TOML value") from None
+        out[match[0]][k] = v
+    return out
+
+
+def report(result: dict, bounds) -> list[dict]:
+    """Each level's answers (:func:`answer`) for each objective of a :func:`run` result:
+    [{'l0', 'members', 'failed', 'answers': {spec: answer}}], coarse to fine."""
+    out = []
+    for lv in result["levels"]:
+        rows = lv["rows"]
+        out.append({"l0": lv["l0"], "members": len(rows), "failed": sum(r["status"] != "ok" for r in rows),
+                    "answers": {s: answer(rows, s, bounds) for s in result["specs"]}})
+    return out
+
+
+SEARCH_OWNED = ("levels", "runs", "search.json", "answer.json")
+
+
+def claim(out: str, record: dict, *, overwrite: bool = False) -> None:
+    """Make ``out`` ready for the search that ``record`` describes (its config and settings):
+    a new or empty folder, or one holding the same search (continued); one holding another search,
+    or other files, is a ConfigError naming --out unless ``overwrite`` (which removes only what a
+    search wrote there).  Writes out/search.json."""
+    import shutil
+
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ConfigError("--out", out, "is a file, not a folder")
+    entries = sorted(os.listdir(out)) if os.path.isdir(out) else []
+    path = os.path.join(out, "search.json")
+    if entries and not overwrite:
+        if not os.path.isfile(path):
+            raise ConfigError("--out", out, f"is not empty ({', '.join(entries[:3])}{', ...' if len(entries) > 3 else ''}) "
+                                            "and holds no search: choose another folder, or give --overwrite")
+        with open(path, encoding="utf-8") as fh:
+            old = json.load(fh)
+        differ = [k for k in sorted(set(old) | set(record)) if old.get(k) != record.get(k)]
+        if differ:
+            raise ConfigError("--out", out, f"holds a search with other settings ({', '.join(differ)}): give --overwrite "
+                                            "to replace it, or its own command to continue it")
+        return
+    if overwrite:
+        for n in SEARCH_OWNED:
+            q = os.path.join(out, n)
+            if os.path.isdir(q):
+                shutil.rmtree(q)
+            elif os.path.exists(q):
+                os.remove(q)
+    os.makedirs(out, exist_ok=True)
+    with open(path + ".tmp", "w", encoding="utf-8") as fh:
+        json.dump(record, fh, indent=1)
+    os.replace(path + ".tmp", path)
+
+
+def describe(a: dict) -> str:
+    """One line of an :func:`answer` for a person: the best value with its 95 % interval, the
+    neighbours and how far above it they are (in standard errors of the difference), what is
+    not ruled out, and the seeds the one-third rule asks for."""
+    if a.get("best") is None:
+        return "no member ran"
+    parts = [f"best {a['best']:.4g}: {a['best_mean']:.5g} +/- {a['best_half95']:.3g} (95 %, {a['seeds_at_best']} seeds)"]
+    for side in ("below", "above"):
+        nb = a[side]
+        parts.append(f"{side} {nb['value']:.4g}: {nb['diff']:+.4g} (z {nb['z']:.1f})" if nb else f"nothing evaluated {side}")
+    parts.append("bracketed" + (" significantly (z >= 2 both sides)" if a["bracketed_significant"] else
+                                " (not significantly)") if a["bracketed"] else "not bracketed")
+    parts.append("not ruled out: " + ", ".join(f"{x:.4g}" for x in a["not_ruled_out"]))
+    if a.get("seeds_needed") is not None:
+        parts.append(f"seeds for se <= gap / 3: {a['seeds_needed'] if a['seeds_needed'] < 10 ** 6 else 'no gap'}")
+    return "; ".join(parts)
+
+
 # ----------------------------------------------------------------------------- running
 def _run_round(level: Level, key: str, values, seeds: dict, out: str, progress: bool):
     """One round: a sweep per distinct seed list (values with the same list share a call)."""

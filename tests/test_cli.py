@@ -60,6 +60,17 @@ def _err(capsys, argv):
       "--sigma", "0"], "--sigma"),
     (["sweep", CASE2, "--param", "baffles.0.height", "--values", "0.1", "--seeds", "a", "--out", "x"], "--seeds"),
     (["bench", "--l0", "1.0"], "--l0"),
+    (["search", CASE2, "--param", "baffles.0.height", "--values", "0.1:0.3:5", "--levels", "0.02,0.03", "--out", "x"], "--levels"),
+    (["search", CASE2, "--param", "baffles.0.height", "--values", "0.1,0.2,0.35", "--levels", "0.03", "--out", "x"], "--values"),
+    (["search", CASE2, "--param", "baffles.0.height", "--values", "0.1:0.9:5", "--levels", "0.02", "--out", "x"], "baffles.0.height"),
+    (["search", CASE2, "--param", "baffles.0.height", "--values", "0.1:0.3:5", "--levels", "0.03",
+      "--level-set", "0.02:solver.dt=1e-3", "--out", "x"], "--level-set"),
+    (["search", CASE2, "--param", "baffles.0.height", "--values", "0.1:0.3:5", "--levels", "0.03",
+      "--level-set", "0.03:solver.dt=-1", "--out", "x"], "solver.dt"),
+    (["search", CASE2, "--param", "baffles.0.height", "--values", "0.1:0.3:5", "--levels", "0.03", "--seeds", "1",
+      "--out", "x"], "--seeds"),
+    (["search", CASE2, "--param", "baffles.0.height", "--values", "0.1:0.3:5", "--levels", "0.02",
+      "--objective", "peak:P9", "--out", "x"], "--objective"),
     (["plot", "/nonexistent/run"], "/nonexistent/run"),
 ])
 def test_bad_arguments_exit_2_naming_the_option(capsys, argv, names):
@@ -143,3 +154,47 @@ def test_sweep_on_two_cpu_devices_equals_one(tmp_path):
                      for i in range(3)]
     assert all(len(s) >= 4 for s in series[1])
     np.testing.assert_allclose(np.asarray(series[2]), np.asarray(series[1]), rtol=0, atol=1e-9)
+
+
+def test_search_runs_continues_and_refuses_another_search(tmp_path, capsys, monkeypatch):
+    """`mpsjax search`: two levels with the member runs replaced by a known landscape
+    (test_search.py's: its minimum at 0.2 m); the answer on stdout and in answer.json, each level's
+    line on stderr; the same command continues (nothing rerun), other settings are refused
+    naming --out, --overwrite starts again.  (A real search: test_search.py, slow.)"""
+    import math as _m
+
+    from mpsjax import search
+
+    calls = []
+
+    def fake_round(level, key, values, seeds, out, progress):
+        calls.append(level.l0)
+        return [(values, {x: tuple(seeds[x]) for x in values})]
+
+    def fake_rows(d, objs, l0, round_):
+        values, seeds = d
+        rng = np.random.default_rng(len(values) + round_)
+        return [{"l0": l0, "value": x, "seed": s, "round": round_, "status": "ok",
+                 **{k: 3000.0 + 4.0e4 * (x - 0.2) ** 2 + 200.0 * _m.log(0.03 / l0) + rng.normal(0, 20.0) for k in objs}}
+                for x in values for s in seeds[x]]
+
+    monkeypatch.setattr(search, "_run_round", fake_round)
+    monkeypatch.setattr(search, "member_rows", fake_rows)
+    out = str(tmp_path / "s")
+    argv = ["search", CASE2, "--param", "baffles.0.height", "--values", "0.05:0.30:16", "--levels", "0.03,0.02",
+            "--level-set", "0.03:baffles.0.thickness=0.015", "--objective", "mean:P1", "--out", out]
+    assert cli.main(argv) == 0
+    cap = capsys.readouterr()
+    res = json.loads(cap.out.strip().splitlines()[-1])
+    assert res == json.load(open(os.path.join(out, "answer.json")))
+    fine = res["levels"][1]["answers"]["mean:P1"]
+    assert [lv["l0"] for lv in res["levels"]] == [0.03, 0.02] and abs(fine["best"] - 0.2) <= 0.0167 + 1e-6
+    assert fine["below"] and fine["above"] and "l0 = 0.02, mean:P1: best" in cap.err
+    assert sorted(os.listdir(os.path.join(out, "levels"))) == ["l0_0.02.csv", "l0_0.02.json", "l0_0.03.csv", "l0_0.03.json"]
+    n = len(calls)
+    assert cli.main(argv) == 0 and len(calls) == n  # continued: both levels read back
+    capsys.readouterr()
+    code, err = _err(capsys, argv + ["--seeds", "4"])
+    assert code == 2 and "--out" in err and "seeds" in err and "--overwrite" in err
+    assert cli.main(argv + ["--seeds", "4", "--overwrite"]) == 0 and len(calls) > n
+    assert json.load(open(os.path.join(out, "search.json")))["seeds"] == 4

@@ -17,6 +17,29 @@ def test_progress_off_a_terminal_is_a_few_lines(capsys):
     assert "0.120/0.120 s" in err  # it ends at the run's end time
 
 
+def test_progress_never_passes_its_end_nor_fills_on_a_failure(capsys):
+    """The bar's count is set, not summed: time steps whose sum rounds past the end stop at the
+    end without tqdm's 'clamping frac' warning; where every member has failed the bar stays where
+    the furthest one got (the bar once read 0.300/0.300 s for a run that stopped at its third step)."""
+    import types, warnings
+
+    p = observers.Progress(0.15, enabled=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for k in range(1, 5):
+            p.update(k * 0.0375000001)
+    assert p.bar.n == 0.15
+    p.close()
+    p = observers.Progress(0.3, enabled=True)
+    run = types.SimpleNamespace(stats={"chunk_times": [0.5]}, M=2, alive=np.array([False, False]),
+                                steps_done=np.array([0, 40]), sched=types.SimpleNamespace(dt=1.25e-3, n_total=240),
+                                slowest=lambda: 240)
+    p.after_chunk(run, None)
+    assert p.bar.n == 0.05
+    p.close()
+    capsys.readouterr()
+
+
 def test_progress_disabled_writes_nothing(capsys):
     """A disabled Progress ignores updates and closes silently."""
     p = observers.Progress(1.0, enabled=False)
