@@ -64,6 +64,8 @@ def case_config(name: str, args) -> config.Config:
     over = {"l0": args.l0, "run.end_time": args.end_time, "dim": args.dim, "run.progress": args.progress}
     if args.precision:
         over["solver.precision"] = args.precision
+        if args.precision == "float64":  # the package's tolerance (study_case1 ships float32 with 1e-5)
+            over["solver.cg_tol"] = 1e-8
     dt = dict(kv.split("=") for kv in args.case_dt).get(name) if args.case_dt else None
     if dt or args.dt:
         over["solver.dt"] = float(dt) if dt else args.dt

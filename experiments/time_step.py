@@ -51,13 +51,14 @@ _common.setup()
 from mpsjax import config  # noqa: E402
 
 F32 = {"solver.precision": "float32", "solver.cg_tol": 1e-6}
+F64 = {"solver.precision": "float64", "solver.cg_tol": 1e-8}  # the package default tolerance (study_case1 ships 1e-5, for float32)
 VARIANTS = {
-    "f64": ("float64, fixed dt 5e-4 (the reference)", {"solver.precision": "float64", "solver.dt": 5e-4}),
+    "f64": ("float64, fixed dt 5e-4 (the reference)", {**F64, "solver.dt": 5e-4}),
     "f64_seed1": ("float64, fixed dt 5e-4, run.seed 1 (a second realisation of the reference: its spread)",
-                  {"solver.precision": "float64", "solver.dt": 5e-4, "run.seed": 1}),
+                  {**F64, "solver.dt": 5e-4, "run.seed": 1}),
     "f32": ("float32, fixed dt 5e-4", {**F32, "solver.dt": 5e-4}),
     "f64_cfl1.25e-3": ("float64, cfl control: steps of 1.25e-3 in up to 3 substeps, cfl_target 0.2",
-                       {"solver.precision": "float64", "solver.dt": 1.25e-3, "solver.dt_control": "cfl",
+                       {**F64, "solver.dt": 1.25e-3, "solver.dt_control": "cfl",
                         "solver.max_substeps": 3, "solver.cfl_target": 0.2}),
     "f32_cfl1.25e-3": ("float32, cfl control: steps of 1.25e-3 in up to 3 substeps, cfl_target 0.2",
                        {**F32, "solver.dt": 1.25e-3, "solver.dt_control": "cfl", "solver.max_substeps": 3,

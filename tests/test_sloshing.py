@@ -197,6 +197,7 @@ def _violent_roll_volume(tmp_path, extra):
     from mpsjax import config
 
     cfg = config.load(config.resolve_path("study_case1"), {**config.DEFAULT_GRADIENT_FORM, "l0": 0.03, "solver.dt": 1e-3, "run.end_time": 2.0,
+                             "solver.precision": "float64", "solver.cg_tol": 1e-8,  # as measured (the config ships float32)
                              "run.output_interval": 0.01, "run.settle_time": 0.2, "run.snapshot_times": [],
                              "run.progress": False, **extra})
     s = simulate.run(cfg, str(tmp_path))
