@@ -102,6 +102,58 @@ def smoothed_slope(eps, sigma: float, j_plus, j_minus) -> tuple[float, float | N
     return float(g), se
 
 
+def random_directions(n: int, K: int, seed: int) -> np.ndarray:
+    """(n, K) directions u_i ~ N(0, I_K) for :func:`direction_slope` (numpy's generator at
+    ``seed``: the same seed gives the same directions, so a resumed or repeated point is the same)."""
+    return np.random.default_rng(seed).standard_normal((n, K))
+
+
+def direction_slope(U, sigma, j_plus, j_minus):
+    """The gradient of the Gaussian-smoothed objective from antithetic pairs along random
+    directions: U (n, K) unit-free directions, sigma (K,) the smoothing widths (the parameters'
+    units), J at x + sigma*u_i and x - sigma*u_i (n,) each.  The half-differences
+    d_i = (J+_i - J-_i) / 2 are regressed on X = U * sigma (least squares, no intercept: the
+    antithetic pair cancels the even part of J), g = (X^T X)^-1 X^T d, exact for J quadratic in x;
+    with one parameter it is :func:`smoothed_slope`'s slope.  Returns (g (K,), cov (K, K) or None,
+    dof): cov = s^2 (X^T X)^-1, s^2 the residuals' mean square over dof = n - K (None where n <= K)."""
+    U, sigma = np.atleast_2d(np.asarray(U, float)), np.asarray(sigma, float).reshape(-1)
+    d = 0.5 * (np.asarray(j_plus, float) - np.asarray(j_minus, float))
+    X = U * sigma[None, :]
+    n, K = X.shape
+    g, *_ = np.linalg.lstsq(X, d, rcond=None)
+    dof = n - K
+    if dof < 1:
+        return g, None, 0
+    s2 = float(np.sum((d - X @ g) ** 2) / dof)
+    return g, s2 * np.linalg.inv(X.T @ X), dof
+
+
+def combined_z(g, cov, dof: int | None = None) -> float | None:
+    """The gradient's significance as one number, comparable with one parameter's |g| / stderr:
+    the normal z with the same two-sided p-value as Hotelling's T^2 = g^T cov^-1 g of K slopes
+    estimated on ``dof`` degrees of freedom (T^2 / K against F(K, dof); dof None: T^2 against
+    chi^2(K)).  With K = 1 and dof None it is |g| / stderr.  None without a covariance."""
+    if cov is None:
+        return None
+    from statistics import NormalDist
+
+    import jax.scipy.special as jsp
+
+    g = np.atleast_1d(np.asarray(g, float))
+    K = len(g)
+    try:
+        t2 = float(max(0.0, g @ np.linalg.solve(np.atleast_2d(cov), g)))
+    except np.linalg.LinAlgError:
+        return None
+    if dof is None:
+        p = float(jsp.gammaincc(K / 2.0, t2 / 2.0))
+    else:
+        p = float(jsp.betainc(dof / 2.0, K / 2.0, dof / (dof + t2))) if t2 > 0 else 1.0
+    if p <= 0.0:
+        return float("inf")
+    return float(-NormalDist().inv_cdf(p / 2.0)) if p < 1.0 else 0.0  # the lower tail: exact for small p
+
+
 def _mean_se(x) -> tuple[float, float | None]:
     x = np.asarray(x, float)
     return float(x.mean()), (float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else None)

@@ -85,7 +85,6 @@ def lobovsky_fine(tmp_path_factory, shared_data):
     return _lobovsky(tmp_path_factory.mktemp("lobovsky_fine"), shared_data, 0.01)
 
 
-@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_dambreak_impact_time_lobovsky(lobovsky):
     """Impact time on the far wall against Lobovsky et al. (2014), J. Fluids Struct. 48 (H = 300 mm;
     tests/data/lobovsky2014_H300_pressure_*.csv): the first p > 0.1 rho g H at sensor 1 (3 mm above
@@ -97,7 +96,6 @@ def test_dambreak_impact_time_lobovsky(lobovsky):
         assert abs(sim["impact"] / ref["impact"] - 1) < 0.05, (p, sim, ref)
 
 
-@pytest.mark.slow  # the default suite's 10-minute budget (docs/measurements.md, the test suite)
 def test_dambreak_volume_lobovsky(lobovsky):
     """The fluid-volume observable (mpsjax.probes.fluid_volume) in the Lobovsky dam break at
     l0 = 0.02, whose volume is the released column's, 0.6 m x 0.3 m = 0.18 m^2 per m of width: the
@@ -108,6 +106,17 @@ def test_dambreak_volume_lobovsky(lobovsky):
     v = lobovsky.summary["volume"]
     assert abs(v["first_step"] / 0.18 - 1) < 0.005, v
     assert abs(v["drift"]) < 0.06 and v["max_abs_drift"] < 0.06, v
+
+
+def test_dambreak_plateau_lobovsky(lobovsky):
+    """The pressure plateau (mean p over t sqrt(g/H) in [4, 5.5)) against Lobovsky et al. (2014),
+    J. Fluids Struct. 48 (tests/data/lobovsky2014_H300_pressure_*.csv: 0.646 and 0.589 rho g H at
+    sensors 1 and 3), two-sided within 10 % at l0 = 0.02.  Measured under the default: +2.4 % and
+    +2.2 % (experiments/dambreak_lobovsky.py).  This resolution only: at l0 = 0.01 the default
+    reads 15-19 % high (the strict xfail below), so a pass here is not convergence; it fails a
+    solver whose run-up weight is 10 % off at the coarse level."""
+    for p, (sim, ref) in lobovsky.metrics.items():
+        assert abs(sim["plateau"] / ref["plateau"] - 1) < 0.10, (p, sim, ref)
 
 
 @pytest.mark.slow
@@ -125,6 +134,6 @@ def test_dambreak_plateau_lobovsky_fine(lobovsky_fine):
     returning wave) against Lobovsky et al. (2014), J. Fluids Struct. 48: within 10 % at both
     sensors (measured 0.646 and 0.589 rho g H), at l0 = 0.01.  Known to fail (strict xfail, so that
     a fix shows): +19.2 % and +15.0 % (Lee's collision: +18.4 % and +17.2 %).  At l0 = 0.02 the
-    default reads +2.4 % and +2.2 %, but that does not survive refinement, so it is not tested."""
+    default reads +2.4 % and +2.2 % (test_dambreak_plateau_lobovsky), which does not survive refinement."""
     for p, (sim, ref) in lobovsky_fine.metrics.items():
         assert abs(sim["plateau"] / ref["plateau"] - 1) < 0.10, (p, sim, ref)

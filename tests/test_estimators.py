@@ -47,6 +47,42 @@ def test_smoothed_slope_is_the_least_squares_slope_and_exact_for_a_quadratic():
     assert g1 == pytest.approx((J(h + sigma * eps[0]) - J(h - sigma * eps[0])) / (2 * sigma * eps[0]), rel=1e-12)
 
 
+def test_direction_slope_recovers_a_gradient_and_its_error():
+    """The random-direction estimator: one parameter, the same slope as smoothed_slope; two, exact
+    for a quadratic (the antithetic pair cancels the even part) and, with noise of known spread,
+    95 % intervals (Student's t on dof = n - K) that cover the true gradient about 95 % of the time.
+    Reference: the analytic gradient of J."""
+    eps = estimators.stratified_normals(5)
+    jp, jm = 1 + 2 * (0.1 + 0.02 * eps) ** 2, 1 + 2 * (0.1 - 0.02 * eps) ** 2
+    g1, _ = estimators.smoothed_slope(eps, 0.02, jp, jm)
+    g, cov, dof = estimators.direction_slope(eps[:, None], [0.02], jp, jm)
+    assert g[0] == pytest.approx(g1, rel=1e-12) and dof == 4
+    x0, sig = np.array([0.26, 0.30]), np.array([0.01, 0.016])
+    A = np.array([[4.0e4, 1.0e4], [1.0e4, 2.0e4]])
+    J = lambda x: 3000 + (x - [0.25, 0.32]) @ A @ (x - [0.25, 0.32]) / 2  # noqa: E731
+    true = A @ (x0 - [0.25, 0.32])
+    U = estimators.random_directions(6, 2, 3)
+    g, cov, dof = estimators.direction_slope(U, sig, [J(x0 + sig * u) for u in U], [J(x0 - sig * u) for u in U])
+    assert g == pytest.approx(true, rel=1e-9) and dof == 4 and np.abs(cov).max() < 1e-12
+    assert estimators.random_directions(6, 2, 3) == pytest.approx(U)  # the same seed, the same directions
+    rng = np.random.default_rng(1)
+    hits, zs = 0, []
+    for trial in range(400):
+        U = estimators.random_directions(8, 2, 100 + trial)
+        jp = [J(x0 + sig * u) + rng.normal(0, 30.0) for u in U]
+        jm = [J(x0 - sig * u) + rng.normal(0, 30.0) for u in U]
+        g, cov, dof = estimators.direction_slope(U, sig, jp, jm)
+        se = np.sqrt(np.diag(cov))
+        hits += int(abs(g[0] - true[0]) <= 2.447 * se[0])  # t(0.975, 6)
+        zs.append(estimators.combined_z(g - true, cov, dof))  # the null: calibrated like a normal z
+    assert 0.91 <= hits / 400 <= 0.99
+    assert 0.015 <= np.mean(np.array(zs) >= 1.96) <= 0.09
+    assert estimators.combined_z([3.0], [[1.0]]) == pytest.approx(3.0, rel=1e-5) and estimators.combined_z([1.0], None) is None
+    # one slope on dof = 4: the t distribution's 97.5 % point 2.776 is z = 1.96
+    assert estimators.combined_z([2.776], [[1.0]], 4) == pytest.approx(1.96, abs=2e-3)
+    assert estimators.direction_slope(U[:2], sig, [0, 0], [0, 0])[1] is None  # n <= K: no error
+
+
 @pytest.fixture(scope="module")
 def smoothed_run():
     cfg = design_config()

@@ -85,3 +85,46 @@ def test_optimizer_holds_on_noise_and_stops_when_no_start_is_significant(tmp_pat
     assert {"z", "step_scale", "action"} <= set(header)
     with pytest.raises(ConfigError, match="--min-z"):
         optimize.optimize(cfg, KEY, objectives.parse(cfg, OBJ), BOUNDS, min_z=-1)
+
+
+def test_random_direction_optimizer_walks_to_a_two_parameter_minimum_and_holds_on_noise():
+    """optimize_directions on an analytic landscape of (height, length) with a minimum at
+    (0.25, 0.32) m and seeded noise shared within a pair (common random numbers): from two starts
+    it ends nearer the minimum than it began, inside the bounds, with members counted as
+    (iterations + 1) x starts x 2 pairs; on noise alone every start is held and it stops.
+    Reference: the landscape's known minimum."""
+    cfg = design_config()
+    keys = ["baffles.0.height", "baffles.0.length"]
+    bounds = [(0.20, 0.30), (0.24, 0.36)]
+    A = np.array([[4.0e5, 0.0], [0.0, 2.0e5]])
+    best = np.array([0.25, 0.32])
+    calls = []
+
+    def landscape(noise):
+        def evaluate(rows):
+            calls.append(len(rows))
+            x, seed = rows[:, :2], rows[:, 2]
+            common = np.array([np.random.default_rng(int(s)).normal(0, noise) for s in seed])  # per seed: CRN
+            J = 3000 + 0.5 * np.einsum("mi,ij,mj->m", x - best, A, x - best) + common
+            return J, np.array(["ok"] * len(rows))
+        return evaluate
+
+    obj = objectives.parse(cfg, "mean:P1")
+    res = optimize.optimize_directions(cfg, keys, obj, bounds, starts=[[0.21, 0.25], [0.29, 0.35]], iters=12, pairs=4,
+                                       lr=0.1, evaluate=landscape(5.0))
+    first = [h for h in res["history"] if h["iteration"] == 0]
+    last = res["final"]
+    for a, b in zip(first, last):
+        assert np.linalg.norm(np.subtract(b["x"], best)) < 0.5 * np.linalg.norm(np.subtract(a["x"], best)), (a["x"], b["x"])
+        assert all(lo <= v <= hi for v, (lo, hi) in zip(b["x"], bounds))
+    assert res["members"] == sum(calls) == 13 * 2 * 2 * 4 and first[0]["action"] == "step"
+    rng = np.random.default_rng(7)
+
+    def noise_only(rows):  # no slope at all: independent noise of 50 Pa
+        return 3000 + rng.normal(0, 50, len(rows)), np.array(["ok"] * len(rows))
+
+    flat = optimize.optimize_directions(cfg, keys, obj, bounds, starts=2, iters=5, pairs=4, evaluate=noise_only)
+    assert flat["stopped"] is not None and len(flat["history"]) < 6 * 2
+    assert all(h["action"].startswith("held") for h in flat["history"] if h["iteration"] == flat["history"][-1]["iteration"])
+    with pytest.raises(ConfigError, match="pairs"):
+        optimize.optimize_directions(cfg, keys, obj, bounds, pairs=2, evaluate=landscape(0.0))
