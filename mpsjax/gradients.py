@@ -140,7 +140,8 @@ def _vg(problem: Problem, keys, obj: Objective, remat: str):
 def reverse(problem: Problem, design: Design, obj: Objective, values=None, *,
             remat: str = "both") -> tuple[list[Gradient], Problem]:
     """Reverse-mode value and gradient for each member (rows of values (M, K), vmapped in one
-    call).  A neighbour overflow anywhere re-allocates (:func:`mpsjax.problem.regrow`) and reruns."""
+    call).  A neighbour overflow anywhere re-allocates (:func:`mpsjax.problem.regrow`) and reruns; the
+    demand counts the steps up to each member's first failure only (simulate.demand_until_failure)."""
     if remat not in REMAT:
         raise ConfigError("--remat", remat, f"must be one of {REMAT}")
     cfg = problem.cfg

@@ -546,6 +546,17 @@ class Rollout(NamedTuple):
 REMAT = ("none", "chunk", "step", "both")
 
 
+def demand_until_failure(codes, demand: neighbors.Demand, code_before) -> neighbors.Demand:
+    """The largest neighbour demand of a phase's steps (codes (S,) result codes, demand arrays
+    (S, ...)) up to and including the run's first failed step: none of the phase's steps when
+    code_before (the run's code before the phase) already failed.  problem.regrow's rule inside
+    a jitted rollout: a blown-up state asks for hundreds of neighbours, and reverse mode would
+    re-allocate and rerun the whole run for steps that are thrown away."""
+    failed = codes != result_mod.Result.OK
+    keep = (jnp.cumsum(failed) - failed == 0) & (code_before == result_mod.Result.OK)
+    return neighbors.Demand(*(jnp.max(jnp.where(keep.reshape(keep.shape + (1,) * (a.ndim - 1)), a, 0)) for a in demand))
+
+
 def rollout(problem: Problem, params: Params, *, remat: str = "both") -> Rollout:
     """The whole run of ``problem`` with ``params`` (the relaxed start included, :func:`phases`) as
     one pure function of params: jit it, vmap it, differentiate it (``jax.grad`` of any function
@@ -573,8 +584,8 @@ def rollout(problem: Problem, params: Params, *, remat: str = "both") -> Rollout
     demand = None
     for name, p, n_steps in phases(cfg, params, sched):
         state, o = phase(state, p, n_steps)
+        peak = demand_until_failure(o.result, o.demand, code)
         code = result_mod.update(code, result_mod.combine(o.result))
-        peak = neighbors.Demand(*(jnp.max(a) for a in o.demand))
         demand = peak if demand is None else neighbors.Demand(*(jnp.maximum(a, b) for a, b in zip(demand, peak)))
         if name == "settle":
             state = at_time_zero(state)

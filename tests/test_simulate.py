@@ -147,6 +147,18 @@ def test_rollout_equals_the_driver(rolled):
     np.testing.assert_allclose(np.asarray(r.probes), res.steps["probes"][0], rtol=1e-10, atol=1e-8)
 
 
+def test_rollout_demand_stops_at_the_first_failure():
+    """simulate.demand_until_failure, the rollout's (reverse mode's) neighbour demand: the steps up
+    to and including the first failed one count, the later ones (a blown-up state's hundreds of
+    neighbours) do not, and none of a phase after a failed phase; reference: the demand by hand."""
+    ok, bad = int(Result.OK), int(Result.SPEED)
+    dem = neighbors.Demand(*(jnp.array([3, 5, 400, 900]) for _ in range(5)))
+    peak = simulate.demand_until_failure(jnp.array([ok, bad, bad, ok]), dem, jnp.int32(ok))
+    assert all(int(a) == 5 for a in peak)
+    assert all(int(a) == 900 for a in simulate.demand_until_failure(jnp.array([ok] * 4), dem, jnp.int32(ok)))
+    assert all(int(a) == 0 for a in simulate.demand_until_failure(jnp.array([ok] * 4), dem, jnp.int32(bad)))
+
+
 SWAY = {"motion.kind": "sway", "motion.frequency": 6.0, "solver.precision": "float64", "solver.cg_tol": 1e-8}
 
 
