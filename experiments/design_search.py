@@ -2,6 +2,7 @@
 (8 degrees, 4 rad/s, 10 s) over l0 = 0.03, 0.02, 0.014 and 0.01 (:mod:`mpsjax.search`).
 
     python experiments/design_search.py run [--max-level 0.01]   # resumable, level by level
+    python experiments/design_search.py basin                    # the low basin's heights at l0 = 0.014
     python experiments/design_search.py analyse                  # tables and figure from the CSVs
 
 Levels (float32, cg_tol 1e-6, the study's form of the solver as ``configs/study_case2.toml``):
@@ -55,6 +56,12 @@ LEVELS = {  # l0: (overrides, seeds, max_heights, max_seeds, max_rounds)
     0.01: ({**CFL, "baffles.0.thickness": 0.014}, 2, 3, 3, 2),
 }
 OUT = _common.RESULTS / "design_search"
+# The low basin (the second minimum near 0.10 m at l0 = 0.03, never run finer): chosen before running,
+# the two lowest basin heights of the l0 = 0.03 level for P1 (2,878 and 2,926 Pa), at the first level
+# whose scatter over seeds is small (l0 = 0.014: 14-25 Pa), 4 seeds each (`basin` step).
+BASIN_L0 = 0.014
+BASIN_HEIGHTS = (0.066667, 0.1)
+BASIN_SEEDS = 4
 
 
 def scene(l0: float):
@@ -80,9 +87,71 @@ def cmd_run(a) -> None:
     log(f"search done: {sum(len(lv['rows']) for lv in res['levels'])} members")
 
 
+def basin_path(out: str) -> str:
+    return os.path.join(out, "basin", f"l0_{BASIN_L0:g}.csv")
+
+
+def cmd_basin(a) -> None:
+    """The low basin's heights at BASIN_L0 with BASIN_SEEDS seeds: one resumable sweep into
+    --runs/basin_l0_X, its members written to out/basin/l0_X.csv (the level CSV's columns)."""
+    from mpsjax import objectives, search, sweep
+
+    cfg = scene(BASIN_L0)
+    d = os.path.join(a.runs, f"basin_l0_{BASIN_L0:g}")
+    t0 = time.perf_counter()
+    sweep.sweep(cfg, KEY, list(BASIN_HEIGHTS), d, seeds=list(range(1, BASIN_SEEDS + 1)), resume=os.path.isdir(d),
+                progress=a.progress)
+    rows = search.member_rows(d, {sp: objectives.parse(cfg, sp) for sp in SPECS}, BASIN_L0, 0)
+    os.makedirs(os.path.dirname(basin_path(a.out)), exist_ok=True)
+    search.write_level(basin_path(a.out), rows, SPECS)
+    print(f"basin: {len(rows)} members in {time.perf_counter() - t0:.0f} s -> {basin_path(a.out)}", flush=True)
+
+
+def basin_section(levels, out: str) -> list[str]:
+    """The analysis's section on the low basin: its heights at BASIN_L0 against that level's own
+    members (the same level's pooled statistics over both), per objective."""
+    from mpsjax import search
+
+    path = basin_path(out)
+    level = [rows for l0, rows, _ in levels if abs(l0 - BASIN_L0) < 1e-9]
+    if not os.path.exists(path) or not level:
+        return []
+    basin = search.read_level(path, SPECS)
+    both = level[0] + basin
+    rows_md = []
+    for spec in SPECS:
+        ans = search.answer(both, spec, BOUNDS)
+        t = search.level_table(both, spec)
+        best_i = int(np.argmin(t["means"]))
+        for x in BASIN_HEIGHTS:
+            j = int(np.argmin(np.abs(t["values"] - x)))
+            d = float(t["means"][j] - t["means"][best_i])
+            z = d / math.hypot(t["se"][j], t["se"][best_i])
+            own = lambda v: np.array([r[spec] for r in both if r["status"] == "ok" and abs(r["value"] - v) < 1e-9])  # noqa: E731
+            a_, b_ = own(t["values"][j]), own(t["values"][best_i])
+            welch = d / math.hypot(a_.std(ddof=1) / math.sqrt(len(a_)), b_.std(ddof=1) / math.sqrt(len(b_)))
+            rows_md.append({"objective": spec, "height": f"{x:.3f}", "mean": f"{t['means'][j]:.0f} ({t['counts'][j]} seeds)",
+                            "std": f"{a_.std(ddof=1):.0f} / {b_.std(ddof=1):.0f}",
+                            "best": f"{ans['best']:.3f}: {ans['best_mean']:.0f} +- {ans['best_half95']:.0f}",
+                            "diff": f"{d:+.0f} (z {z:+.1f})", "welch": f"{welch:+.1f}",
+                            "ruled_out": "yes" if x not in ans["not_ruled_out"] else "NO"})
+    return ["## The low basin at l0 = %g" % BASIN_L0, "",
+            f"Heights {', '.join(f'{x:.3f}' for x in BASIN_HEIGHTS)} m (the basin of the second minimum at l0 = 0.03, "
+            f"chosen before running) with {BASIN_SEEDS} seeds each at l0 = {BASIN_L0:g} (`python experiments/design_search.py "
+            "basin`), against that level's own members; the statistics pool both (the level's std over seeds).", "",
+            _common.markdown_table(rows_md, {"objective": "objective", "basin height, m": "height", "its mean, Pa": "mean",
+                                             "std over seeds, Pa: basin / best": "std",
+                                             "the level's best, m: mean +- 95 %": "best",
+                                             "basin minus best, Pa (z, pooled std)": "diff",
+                                             "z, each height's own std (Welch)": "welch",
+                                             "ruled out (interval above the best's)": "ruled_out"}),
+            "", "The basin's scatter over seeds is several times the level's near its best, so the pooled z and the "
+                "Welch z (each height's own spread) are both given; a height is settled only where both exceed 2.", ""]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("step", choices=["run", "analyse"])
+    ap.add_argument("step", choices=["run", "basin", "analyse"])
     ap.add_argument("--max-level", type=float, default=0.01, help="the finest l0 to run (default %(default)s)")
     ap.add_argument("--runs", default=os.environ.get("MPSJAX_SEARCH_RUNS", os.path.join(ROOT, "runs", "design_search")))
     ap.add_argument("--progress", action="store_true", help="the sweeps' progress bars on stderr")
@@ -100,7 +169,7 @@ def main(argv=None) -> int:
     except RuntimeError:
         pass
     _common.setup(x64=False)  # the scene is float32
-    cmd_run(a)
+    cmd_basin(a) if a.step == "basin" else cmd_run(a)
     return 0
 
 
@@ -285,6 +354,7 @@ def cmd_analyse(a) -> int:
                   "even sweep, finest member-runs": "even", "search, member-runs (all levels)": "search_members",
                   "search, finest-level equivalents": ("search_fine_eq", ".1f"), "even / search": ("ratio", ".1f")}), ""]
     summary["efficiency"] = eff
+    lines += basin_section(levels, a.out)
     with open(os.path.join(a.out, "summary.json"), "w") as fh:
         json.dump(summary, fh, indent=1, default=float)
     with open(os.path.join(a.out, "README.md"), "w") as fh:
