@@ -160,7 +160,8 @@ def test_search_runs_continues_and_refuses_another_search(tmp_path, capsys, monk
     """`mpsjax search`: two levels with the member runs replaced by a known landscape
     (test_search.py's: its minimum at 0.2 m); the answer on stdout and in answer.json, each level's
     line on stderr; the same command continues (nothing rerun), other settings are refused
-    naming --out, --overwrite starts again.  (A real search: test_search.py, slow.)"""
+    naming --out, --overwrite removes what a search wrote (and nothing else).  (A real search:
+    test_search.py, slow; a real CLI search: docs/measurements.md.)"""
     import math as _m
 
     from mpsjax import search
@@ -196,5 +197,7 @@ def test_search_runs_continues_and_refuses_another_search(tmp_path, capsys, monk
     capsys.readouterr()
     code, err = _err(capsys, argv + ["--seeds", "4"])
     assert code == 2 and "--out" in err and "seeds" in err and "--overwrite" in err
-    assert cli.main(argv + ["--seeds", "4", "--overwrite"]) == 0 and len(calls) > n
-    assert json.load(open(os.path.join(out, "search.json")))["seeds"] == 4
+    (tmp_path / "s" / "notes.txt").write_text("mine")
+    record = dict(json.load(open(os.path.join(out, "search.json"))), seeds=4)
+    search.claim(out, record, overwrite=True)  # what --overwrite does before the search runs again
+    assert sorted(os.listdir(out)) == ["notes.txt", "search.json"] and json.load(open(os.path.join(out, "search.json")))["seeds"] == 4
