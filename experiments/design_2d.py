@@ -19,7 +19,7 @@ Chosen before running:
   (0.21, 0.35) and (0.29, 0.25) m (opposite corners, inside the grid), 4 antithetic pairs per
   point (seeds 1-4, common random numbers), smoothing and Adam step a tenth of each range
   (σ = 0.01 / 0.012 m), the significance rule (|z| >= 2 whole step; z from Hotelling's T² on
-  2 slopes and 2 degrees of freedom), 3 iterations: 2 x 8 x 4 = 64 member-runs at most.
+  2 slopes and 2 degrees of freedom), 2 iterations: 2 x 8 x 3 = 48 member-runs at most.
 
 The grid's answer per objective: the best cell's mean with a 95 % interval (Student's t on the
 pooled std over seeds) and the cells not ruled out (interval's lower end at or below the best's
@@ -48,7 +48,7 @@ SEEDS = (1, 2)
 SPECS = ("cyclepeak:P1", "cyclepeak:P2", "combined:P1+P2")
 OPT_SPEC = "combined:P1+P2"
 STARTS = [[0.21, 0.35], [0.29, 0.25]]
-PAIRS, ITERS = 4, 3
+PAIRS, ITERS = 4, 2
 BOUNDS = [(float(HEIGHTS[0]), float(HEIGHTS[-1])), (float(LENGTHS[0]), float(LENGTHS[-1]))]
 LEVEL = {0.03: {"solver.dt": 1.5e-3, "baffles.0.thickness": 0.015}, 0.02: {"solver.dt": 1.0e-3, "baffles.0.thickness": 0.014}}
 OUT = _common.RESULTS / "design_2d"
