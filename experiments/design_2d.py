@@ -103,26 +103,23 @@ def cmd_optimize(a) -> None:
 
 
 def grid_answer(rows, spec):
-    """The grid's answer for one objective: cell means (H, L), counts, pooled std and dof, the
-    best cell, its 95 % half-width, and the cells not ruled out (a bool (H, L) array)."""
+    """The grid's answer for one objective, by mpsjax.search's rules with each (height, length)
+    cell as one value: cell means (H, L), counts, pooled std and dof, the best cell, its 95 %
+    half-width, and the cells not ruled out (search.contenders; a bool (H, L) array)."""
     from mpsjax import search
 
-    ok = [r for r in rows if r["status"] == "ok" and math.isfinite(r[spec])]
-    means = np.full((len(HEIGHTS), len(LENGTHS)), np.nan)
-    counts = np.zeros_like(means)
-    resid = []
-    for i, h in enumerate(HEIGHTS):
-        for j, L in enumerate(LENGTHS):
-            v = np.array([r[spec] for r in ok if abs(r["height"] - h) < 1e-9 and abs(r["length"] - L) < 1e-9])
-            if len(v):
-                means[i, j], counts[i, j] = v.mean(), len(v)
-                resid += list(v - v.mean())
-    dof = int(np.sum(np.maximum(counts - 1, 0)))
-    std = float(np.sqrt(np.sum(np.square(resid)) / dof)) if dof else float("nan")
-    half = search.t975(dof) * std / np.sqrt(np.maximum(counts, 1))
-    b = np.unravel_index(np.nanargmin(means), means.shape)
-    keep = np.where(np.isfinite(means), (means - half) <= (means[b] + half[b]), False)
-    return {"means": means, "counts": counts, "std": std, "dof": dof, "half": half, "best": b, "keep": keep}
+    H, L = len(HEIGHTS), len(LENGTHS)
+    cell = lambda r: int(np.argmin(np.abs(HEIGHTS - r["height"]))) * L + int(np.argmin(np.abs(LENGTHS - r["length"])))  # noqa: E731
+    t = search.level_table([{**r, "value": cell(r)} for r in rows], spec)
+    idx = t["values"].astype(int)
+    half_run = search.t975(t["dof"]) * t["se"]
+    means, counts, half = (np.full(H * L, np.nan) for _ in range(3))
+    means[idx], counts[idx], half[idx] = t["means"], t["counts"], half_run
+    keep = np.zeros(H * L, bool)
+    keep[idx] = search.contenders(t["means"] - half_run, t["means"] + half_run)
+    b = np.unravel_index(int(idx[np.argmin(t["means"])]), (H, L))
+    return {"means": means.reshape(H, L), "counts": np.nan_to_num(counts).reshape(H, L), "std": t["pooled_std"],
+            "dof": t["dof"], "half": half.reshape(H, L), "best": b, "keep": keep.reshape(H, L)}
 
 
 def cell_of(x) -> tuple[int, int]:
