@@ -262,7 +262,7 @@ def add_common_args(ap, *, out=None, l0=None, end_time=None, precision="", only=
     if end_time is not None:
         ap.add_argument("--end-time", type=float, default=end_time, help="simulated time, s (default %(default)s)")
     if precision != "":
-        ap.add_argument("--precision", choices=("float32", "float64"), default=precision,
+        ap.add_argument("--precision", choices=("float32", "float64", "mixed"), default=precision,
                         help="float precision (default %(default)s" + (": the config's)" if precision is None else ")"))
     if only is not None:
         ap.add_argument("--only", nargs="*", default=None, choices=list(only), metavar="NAME",

@@ -176,7 +176,7 @@ def main(args) -> int:
     for l0 in args.l0:
         for prec in args.precision:
             for pc in getattr(args, "preconditioner", None) or [base.solver.cg_preconditioner]:
-                over = {"l0": l0, "solver.precision": prec, "solver.cg_tol": 1e-5 if prec == "float32" else 1e-8,
+                over = {"l0": l0, "solver.precision": prec, "solver.cg_tol": 1e-8 if prec == "float64" else 1e-5,
                         "solver.cg_preconditioner": pc}
                 if getattr(args, "dt", 0):
                     over["solver.dt"] = args.dt
@@ -203,7 +203,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
     ap.add_argument("--out", default=os.path.join("runs", "bench", "bench.csv"),
                     help="CSV file for the table (default runs/bench/bench.csv)")
     ap.add_argument("--l0", type=float, nargs="+", default=[0.01, 0.007])
-    ap.add_argument("--precision", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
+    ap.add_argument("--precision", nargs="+", default=["float32", "float64"], choices=["float32", "float64", "mixed"])
     ap.add_argument("--preconditioner", nargs="+", default=None, choices=["jacobi", "multigrid", "none"],
                     help="CG preconditioners to compare, one row each (default: the config's)")
     ap.add_argument("--steps", type=int, default=50, help="timed steps per repeat")

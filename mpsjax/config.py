@@ -85,7 +85,7 @@ SECTIONS: dict[str, dict[str, F]] = {
         "cg_max_iter": _num("int", 1000, "CG iteration cap (hitting it is a reported failure)", lo=1, hi=100000),
         "cg_warm_start": F("bool", True, "start CG from the last step's pressure (false: from zero)"),
         "cg_preconditioner": F("str", "auto", "CG preconditioner: the diagonal ('jacobi'), a multigrid V-cycle, none, or 'auto': multigrid from 4,000 active particles, else Jacobi", choices=("auto", "jacobi", "multigrid", "none")),
-        "precision": F("str", "float64", "floating-point precision of the particle state", choices=("float32", "float64")),
+        "precision": F("str", "float64", "floating-point precision: 'float64' or 'float32' throughout, or 'mixed' (positions, velocities, pressure and the clock in float64; the pair geometry, the pair sums and the pressure solve in float32: set cg_tol as for float32, 1e-5 to 1e-6)", choices=("float32", "float64", "mixed")),
         "gradient": F("str", "diff", "pressure-gradient pair term: 'sum' (P_j+P_i), 'min' (P_j-min P), 'diff' (P_j-P_i), 'cmps' (P_i+P_j-Pmin_i-Pmin_j)", choices=("sum", "min", "diff", "cmps")),
         "gradient_correction": F("bool", True, "multiply the gradient by the corrective matrix (exact for linear fields)"),
         "wall_pressure_in_gradient": F("str", "excluded", "wall particles' pressure in the fluid gradient: solved, zero, excluded, or 'repulsive' (solved, pair term max(P_j - P_i, 0))", choices=("solved", "zero", "excluded", "repulsive")),
@@ -114,6 +114,8 @@ SECTIONS: dict[str, dict[str, F]] = {
         "radius": _num("float", 2.1, "probe averaging radius, in l0", lo=0.5, hi=6.0),
         "offset": _num("float", 1.0, "sampling point moved this far into the fluid along the wall normal, in l0", lo=0.0, hi=5.0),
         "particles": F("str", "fluid", "particles averaged: 'fluid' or 'fluid_wall' (fluid and wet wall particles)", choices=("fluid", "fluid_wall")),
+        "radius_m": F("float", None, "averaging radius in metres, fixed at every l0 (unset: radius times l0, a footprint that shrinks with l0; a convergence study fixes it); at least l0 / 2", lo=0.0, hi=1.0, lo_open=True, optional=True),
+        "offset_m": F("float", None, "sampling point's distance from the wall in metres, fixed at every l0 (unset: offset times l0)", lo=0.0, hi=1.0, optional=True),
     },
     "motion": {
         "kind": F("str", "none", "prescribed tank motion: roll theta0 sin(omega t + phase) about motion.center, sway x0 sin(omega t + phase) along x, roll_sway both", choices=("none", "roll", "sway", "roll_sway")),
@@ -432,6 +434,9 @@ def _check_consistency(c: Config) -> None:
             if p.name in names or p.name in ("time", "front_x"):
                 raise ConfigError(f"{kind}.{i}.name", p.name, "must be unique and not 'time' or 'front_x'")
             names.add(p.name)
+    if c.probe.radius_m is not None and c.probe.radius_m < 0.5 * l0:
+        raise ConfigError("probe.radius_m", c.probe.radius_m, f"must be >= l0 / 2 = {l0 / 2:g} m (or unset: probe.radius "
+                                                              "times l0), so that a probe in the fluid averages a particle")
     for i, p in enumerate(c.probes):
         _check_probe(c, i, p.position)
     for i, g_ in enumerate(c.gauges):

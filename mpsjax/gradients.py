@@ -146,7 +146,7 @@ def reverse(problem: Problem, design: Design, obj: Objective, values=None, *,
         raise ConfigError("--remat", remat, f"must be one of {REMAT}")
     cfg = problem.cfg
     _, values = design.params(problem.params, values)
-    theta = jnp.asarray(values, jnp.float64 if cfg.solver.precision == "float64" else jnp.float32)
+    theta = jnp.asarray(values, problem_mod.state_dtype(cfg.solver.precision))
     while True:
         (val, (code, first_bad, demand, cg)), grad = _vg(problem, design.keys, obj, remat)(theta)
         st = problem_mod.regrow(problem.static, jax.device_get(demand))

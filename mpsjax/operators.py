@@ -40,19 +40,30 @@ class Pairs(NamedTuple):
     w_lap: jnp.ndarray
 
 
-def pairs(pos, idx, re_nd, re_lap) -> Pairs:
-    """Pair geometry of positions pos (N, D), m, over the neighbour table idx (N, K); radii in m."""
+def pairs(pos, idx, re_nd, re_lap, dtype=None) -> Pairs:
+    """Pair geometry of positions pos (N, D), m, over the neighbour table idx (N, K); radii in m.
+    dtype: the pair work's dtype (default pos's).  The differences r_j - r_i are taken in pos's
+    dtype and then cast, so float64 positions keep their precision in a float32 pair table (the
+    'mixed' precision: a difference of two nearby float64 positions is exact to float32's
+    relative precision of l0, where two float32 positions 1 m from the origin carry 6e-8 m each)."""
     n = pos.shape[0]
+    dtype = pos.dtype if dtype is None else jnp.dtype(dtype)
     valid = idx < n
-    rij = tuple(gather(pos[:, d], idx) - pos[:, d, None] for d in range(pos.shape[1]))
+    rij = tuple((gather(pos[:, d], idx) - pos[:, d, None]).astype(dtype) for d in range(pos.shape[1]))
     r2 = rij[0] * rij[0]
     for c in rij[1:]:
         r2 = r2 + c * c
-    r2 = jnp.where(valid, r2, jnp.asarray(1.0, pos.dtype) * (re_lap * 10) ** 2)
+    r2 = jnp.where(valid, r2, jnp.asarray((re_lap * 10) ** 2, dtype))
     r = jnp.sqrt(r2)
-    w_nd = jnp.where(valid, weight(r, re_nd), 0.0).astype(pos.dtype)
-    w_lap = jnp.where(valid, weight(r, re_lap), 0.0).astype(pos.dtype)
+    w_nd = jnp.where(valid, weight(r, re_nd), 0.0).astype(dtype)
+    w_lap = jnp.where(valid, weight(r, re_lap), 0.0).astype(dtype)
     return Pairs(idx, valid, rij, r2, w_nd, w_lap)
+
+
+def field(pr: Pairs, x):
+    """x cast to the pair work's dtype (a no-op where they agree): every operator gathers its
+    field in that dtype, so a float64 state's pair sums run in float32 under 'mixed' precision."""
+    return jnp.asarray(x, pr.r2.dtype)
 
 
 def head(pr: Pairs, k: int) -> Pairs:
@@ -63,7 +74,9 @@ def head(pr: Pairs, k: int) -> Pairs:
 
 
 def differences(pr: Pairs, u):
-    """The pair differences u_j - u_i of a vector field u (N, D), one (N, K) array per axis (a tuple)."""
+    """The pair differences u_j - u_i of a vector field u (N, D), one (N, K) array per axis (a
+    tuple), in the pairs' dtype."""
+    u = field(pr, u)
     return tuple(gather(u[:, d], pr.j) - u[:, d, None] for d in range(u.shape[1]))
 
 
@@ -115,6 +128,7 @@ def laplacian(pr: Pairs, phi, coef: float, mask_j=None):
     phi: (N,) or (N, D); mask_j: (N, K) which neighbours take part (default all).
     """
     w = pr.w_lap if mask_j is None else pr.w_lap * mask_j
+    phi = field(pr, phi)
     if phi.ndim == 2:
         return coef * jnp.stack([jnp.sum(w * d, axis=1) for d in differences(pr, phi)], axis=1)
     return coef * jnp.sum(w * (gather(phi, pr.j) - phi[:, None]), axis=1)
@@ -145,6 +159,7 @@ def pressure_gradient(pr: Pairs, p, mask_j, dim: int, n0: float, form: str, cmat
     cmat: (N, D, D) corrective matrix, or None for the plain D / n0 operator.
     push_only_j: (N, K) bool neighbours whose pair term is clipped at 0 (they push, never pull).
     """
+    p = field(pr, p)
     pj = gather(p, pr.j)
     if form == "sum":
         pair = pj + p[:, None]

@@ -4,10 +4,11 @@ the fluid's volume, and the containment check.
 A probe is a point on a wall face, fixed in the tank frame; every function here takes tank-frame
 positions (``mpsjax.motion.to_tank_frame`` of the inertial ones), so probes and gauges move with
 the tank.  It samples at a point moved
-``probe.offset`` l0 into the fluid along the wall's inward normal, and reads the kernel-weighted
-(W with radius ``probe.radius`` l0), normalised average of the pressures of the chosen particles
-(fluid, or fluid and wet wall particles) around that point.  With no such particle within the
-radius (a probe above the water) it reads 0.
+``probe.offset`` l0 (or ``probe.offset_m`` m) into the fluid along the wall's inward normal, and
+reads the kernel-weighted (W with radius ``probe.radius`` l0, or ``probe.radius_m`` m),
+normalised average of the pressures of the chosen particles (fluid, or fluid and wet wall
+particles) around that point (:func:`footprint`).  With no such particle within the radius (a
+probe above the water) it reads 0.
 """
 from __future__ import annotations
 
@@ -18,13 +19,24 @@ from .kernels import weight
 from .operators import norm
 
 
+def footprint(cfg) -> tuple[float, float]:
+    """(offset, radius), m: the probes' sampling distance from the wall and averaging radius:
+    probe.offset_m / probe.radius_m where set (the same region at every l0), else probe.offset /
+    probe.radius times l0 (a footprint that shrinks with l0)."""
+    pc = cfg.probe
+    offset = pc.offset * cfg.l0 if pc.offset_m is None else pc.offset_m
+    radius = pc.radius * cfg.l0 if pc.radius_m is None else pc.radius_m
+    return float(offset), float(radius)
+
+
 def sampling_points(cfg, extent: np.ndarray) -> np.ndarray:
-    """(P, D) sampling points, m, tank frame: each probe moved offset*l0 along its wall's inward
+    """(P, D) sampling points, m, tank frame: each probe moved :func:`footprint`'s offset along its wall's inward
     normal.  extent: the scene's tank size (D,); a probe on a far face of the config's tank moves
     onto the scene's face (they differ where the config's size is not a whole number of l0)."""
     from .scene import config_extent
 
     true = config_extent(cfg)
+    offset = footprint(cfg)[0]
     pts = []
     for pr in cfg.probes:
         q = np.array(pr.position, float)
@@ -38,7 +50,7 @@ def sampling_points(cfg, extent: np.ndarray) -> np.ndarray:
                 q[a] = extent[a]
                 n[a] = -1.0
                 break
-        pts.append(q + cfg.probe.offset * cfg.l0 * n)
+        pts.append(q + offset * n)
     return np.array(pts).reshape(len(pts), cfg.dim)
 
 

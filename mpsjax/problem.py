@@ -78,7 +78,7 @@ def static_of(cfg: Config, sc: scene_mod.Scene, spec: neighbors.NeighborSpec) ->
         extent=tuple(float(e) for e in sc.extent), closed=cfg.tank.closed, moving=cfg.motion.kind != "none",
         pressure=pressure, surface=surface, regulariser=regulariser,
         checks=Checks(cfl_max=s.cfl_max, speed_max=speed_bound(cfg, sc)),
-        probe=ProbeOptions(radius=cfg.probe.radius * l0, particles=cfg.probe.particles),
+        probe=ProbeOptions(radius=probes.footprint(cfg)[1], particles=cfg.probe.particles),
         baffle_windows=tuple(scene_mod.hidden_window(b.length, b.thickness, l0) for b in cfg.baffles),
         # a fixed step reads none of the control's settings: one Static (one compilation) for any of them
         time_step=TimeStepOptions(control="cfl", cfl_target=s.cfl_target, max_substeps=s.max_substeps,
@@ -174,7 +174,7 @@ def split(cfg: Config, sc: scene_mod.Scene | None = None, spec: neighbors.Neighb
     not given.  ConfigError for a float64 config while JAX's x64 mode is off (:func:`check_precision`)."""
     check_precision(cfg)
     sc = sc if sc is not None else scene_mod.build(cfg)
-    dt = jnp.float64 if cfg.solver.precision == "float64" else jnp.float32
+    dt = state_dtype(cfg.solver.precision)
     active = sc.kind != scene_mod.INACTIVE
     if spec is None:
         lo, hi = grid_bounds(cfg, sc)
@@ -194,7 +194,7 @@ def split(cfg: Config, sc: scene_mod.Scene | None = None, spec: neighbors.Neighb
 def params_of(cfg: Config) -> Params:
     """The traced parameters of a config (no scene is built): fluid properties, gamma,
     compressibility, motion and baffle placement, in the config's precision."""
-    dt = jnp.float64 if cfg.solver.precision == "float64" else jnp.float32
+    dt = state_dtype(cfg.solver.precision)
     f = cfg.fluid
     return Params(*(jnp.asarray(v, dt) for v in (f.density, f.viscosity, f.gravity, cfg.solver.gamma,
                                                 cfg.solver.compressibility, 0.0)), motion_params(cfg, dt),
@@ -273,12 +273,18 @@ def compiled_chunk(st: Static, length: int, state, params, consts):
     return fn, time.perf_counter() - t0
 
 
+def state_dtype(precision: str):
+    """The dtype of the state, the traced parameters and the scene's constants under
+    solver.precision: float32 for 'float32', float64 for 'float64' and 'mixed'."""
+    return jnp.float32 if precision == "float32" else jnp.float64
+
+
 def check_precision(cfg: Config) -> None:
-    """ConfigError naming solver.precision when a float64 config is built while JAX's x64 mode is
-    off (arrays would silently be float32): the CLI and the tests turn it on; a library sets no
-    global flag, so a notebook calls ``jax.config.update("jax_enable_x64", True)`` itself."""
-    if cfg.solver.precision == "float64" and not jax.config.jax_enable_x64:
-        raise ConfigError("solver.precision", "float64", "needs JAX's 64-bit mode, which is off in this process: call "
+    """ConfigError naming solver.precision when a float64 or mixed config is built while JAX's x64
+    mode is off (arrays would silently be float32): the CLI and the tests turn it on; a library sets
+    no global flag, so a notebook calls ``jax.config.update("jax_enable_x64", True)`` itself."""
+    if cfg.solver.precision in ("float64", "mixed") and not jax.config.jax_enable_x64:
+        raise ConfigError("solver.precision", cfg.solver.precision, "needs JAX's 64-bit mode, which is off in this process: call "
                                                          "jax.config.update('jax_enable_x64', True) before building, "
                                                          "or set solver.precision = 'float32'")
 

@@ -63,9 +63,10 @@ def dynamic_collision(pr: ops.Pairs, u, r, p, fluid, solid_j, reach: float, lam:
     approach = vd < 0
     share = jnp.where(solid_j, 1.0, 0.5)
     coll = jnp.where(near & approach, jnp.minimum(chi, 1.0) * share * vd / r2, 0.0)
+    p = ops.field(pr, p)  # the pair work's dtype (float32 under 'mixed' precision)
     p_max = jnp.max(jnp.where(fluid, p, 0.0))
     pb = chi * jnp.clip(lam * jnp.abs(p[:, None] + ops.gather(p, pr.j)), p_min, jnp.maximum(lam * p_max, p_min))
-    rep = jnp.where(near & ~approach, -(dt / rho) * pb / r2, 0.0)
+    rep = jnp.where(near & ~approach, -ops.field(pr, dt / rho) * pb / r2, 0.0)
     du = ops.sum_rij(pr, coll + rep)
     return u + du, r + dt * du
 
@@ -85,7 +86,7 @@ def dynamic_stabilization(pr: ops.Pairs, u, r, fluid, solid_j, reach: float, dt:
     dist = jnp.sqrt(pr.r2)
     near = pr.valid & (dist < reach) & fluid[:, None]
     share = jnp.where(solid_j, 1.0, 0.5)
-    coef = jnp.where(near, -share * (reach - dist) / (dt * jnp.where(near, dist, 1.0)), 0.0)
+    coef = jnp.where(near, -share * (reach - dist) / (ops.field(pr, dt) * jnp.where(near, dist, 1.0)), 0.0)
     du = ops.sum_rij(pr, coef)
     return u + du, r + dt * du
 

@@ -254,6 +254,12 @@ class System(NamedTuple):
     lap_max: jnp.ndarray
 
 
+def work_dtype(st: Static):
+    """The dtype of the pair work and the pressure solve: float32 under 'float32' and 'mixed'
+    precision (the state stays float64 under 'mixed'), else float64."""
+    return jnp.float64 if st.dtype == "float64" else jnp.float32
+
+
 def gravity_vector(dim: int, g, dtype):
     """(D,) acceleration, m/s^2, pointing down the last axis."""
     return jnp.zeros(dim, dtype).at[-1].set(-g)
@@ -276,7 +282,7 @@ def explicit(state: State, params: Params, mk: Masks, st: Static, dt):
     """Stage 1, at r^n with last step's neighbour table: (u*, r*) (N, D) m/s, m; viscosity and
     gravity move the fluid only."""
     g = gravity_vector(st.dim, params.gravity, state.pos.dtype)
-    pr0 = ops.pairs(state.pos, state.nbr.idx, st.re_nd, st.re_lap)
+    pr0 = ops.pairs(state.pos, state.nbr.idx, st.re_nd, st.re_lap, work_dtype(st))
     lap_u = ops.laplacian(pr0, state.vel, st.ref.lap_coef)
     u_star = jnp.where(mk.fluid[:, None], state.vel + dt * (params.viscosity * lap_u + g), state.vel)
     r_star = jnp.where(mk.fluid[:, None], state.pos + dt * u_star, state.pos)
@@ -294,13 +300,13 @@ def neighbourhood(st: Static, nbr0, kind, mk: Masks, u_star, r_star, dt, axis_na
     acts at the explicit stage, and the pairs.  Returns (Neighbourhood, u*, r*)."""
     rg = st.regulariser
     nbr, rebuilt = neighbors.update(st.spec, nbr0, r_star, mk.active, axis_name)
-    pr = ops.pairs(r_star, nbr.idx, st.re_nd, st.re_lap)
+    pr = ops.pairs(r_star, nbr.idx, st.re_nd, st.re_lap, work_dtype(st))
     kind_j = ops.gather(kind, nbr.idx)  # sentinel reads 0 but its weights are 0
     fluid_j, wall_j = (kind_j == FLUID) & pr.valid, (kind_j == WALL) & pr.valid
     solid_j = ((kind_j == WALL) | (kind_j == DUMMY)) & pr.valid
     if rg.collision and rg.stage in ("explicit", "both"):
         u_star, r_star = reg.collide(pr, u_star, r_star, mk.fluid, solid_j, rg.distance, rg.restitution, dt)
-        pr = ops.pairs(r_star, nbr.idx, st.re_nd, st.re_lap)
+        pr = ops.pairs(r_star, nbr.idx, st.re_nd, st.re_lap, work_dtype(st))
     ks = st.spec.short_capacity
     if ks:
         prs = ops.head(pr, ks)
@@ -356,7 +362,7 @@ def pressure_system(st: Static, params: Params, consts: Consts, hood: Neighbourh
     ref, pr, po = st.ref, hood.pr, st.pressure
     rho = params.density
     b = jnp.where(sf.unknown, -src, 0.0)
-    fw_j = (hood.fluid_j | hood.wall_j).astype(r_star.dtype)
+    fw_j = (hood.fluid_j | hood.wall_j).astype(work_dtype(st))
     p_surf = fs.value(sf.fvec, sf.n_star, mk.fluid & sf.surface, rho, params.gravity, st.surface, ref, st.l0)
     if p_surf is not None:
         # the known surface values move to the right-hand side of their unknown neighbours
@@ -366,11 +372,13 @@ def pressure_system(st: Static, params: Params, consts: Consts, hood: Neighbourh
     off, diag = ppe.operator_weights(pr, sf.unknown, fw_j, ref.lap_coef, rho * params.compressibility / dt**2,
                                      empty_zero, ref.n0_lap)
     x0 = jnp.where(sf.unknown, p_prev, 0.0) if po.cg_warm_start else jnp.zeros_like(p_prev)
+    wd = work_dtype(st)  # the solve's dtype (float32 under 'mixed' precision)
+    b, x0, off, diag = b.astype(wd), x0.astype(wd), off.astype(wd), diag.astype(wd)
     rows = consts.rows
     j_r, unk_r, off_r, diag_r, cols = ppe.restrict(rows, pr.j, sf.unknown, off, diag, st.spec.lap_capacity)
     matvec = ppe.matvec_of(j_r, unk_r, off_r, diag_r)
     if po.cg_preconditioner == "multigrid":
-        hier = multigrid.build(st.spec, r_star[rows], j_r, unk_r, diag_r, off_r)
+        hier = multigrid.build(st.spec, r_star[rows].astype(wd), j_r, unk_r, diag_r, off_r)
         dims = multigrid.grid_dims(st.spec.n_cells)
         prec = lambda r: multigrid.apply(hier, r, dims)  # noqa: E731
     else:
@@ -399,7 +407,7 @@ def correction(st: Static, hood: Neighbourhood, mk: Masks, p, rho, u_star, r_sta
     else:
         gmask = hood.fluid_s | hood.wall_s
         p_g = jnp.where(mk.wall & (po.wall_pressure == "zero"), 0.0, p)
-    gmask = gmask.astype(r_star.dtype)
+    gmask = gmask.astype(work_dtype(st))
     cmat = None
     if po.gradient_correction:
         cmat = ops.correction_matrix(prs, gmask, st.dim, st.ref.n0_nd, 0.05 if st.dim == 2 else 0.01)
@@ -415,7 +423,7 @@ def regularise(st: Static, hood: Neighbourhood, sf: SurfaceState, mk: Masks, p, 
     positions), the relaxed start's damping (Params.damping), and particle shifting; (u, r)."""
     rg = st.regulariser
     if rg.collision and rg.stage in ("final", "both"):
-        pr_new = ops.pairs(r_new, hood.prs.j, st.re_nd, st.re_nd)
+        pr_new = ops.pairs(r_new, hood.prs.j, st.re_nd, st.re_nd, work_dtype(st))
         if rg.model == "dpc":
             u_new, r_new = reg.dynamic_collision(pr_new, u_new, r_new, p, mk.fluid, hood.solid_s, rg.dpc_distance,
                                                  rg.dpc_lambda, rg.dpc_p_min, params.density, dt)

@@ -42,7 +42,7 @@ def stack_params(params, key: str, values, seeds=None):
 
 def batch_size(cfg: Config, st, n_particles: int, members: int, n_dev: int) -> int:
     """Members per batch: as many as the memory estimate allows (a multiple of the device count)."""
-    itemsize = 8 if cfg.solver.precision == "float64" else 4
+    itemsize = np.dtype(problem_mod.state_dtype(cfg.solver.precision)).itemsize
     est = memory.memory_estimate(n_particles, st.spec.capacity, cfg.dim, itemsize, st.spec)
     avail, _ = memory.available_memory(cfg.run.memory_limit)
     per_dev = max(1, int(0.5 * avail // est)) if avail else members

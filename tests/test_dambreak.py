@@ -113,8 +113,9 @@ def test_dambreak_plateau_lobovsky(lobovsky):
     J. Fluids Struct. 48 (tests/data/lobovsky2014_H300_pressure_*.csv: 0.646 and 0.589 rho g H at
     sensors 1 and 3), two-sided within 10 % at l0 = 0.02.  Measured under the default: +2.4 % and
     +2.2 % (experiments/dambreak_lobovsky.py).  This resolution only: at l0 = 0.01 the default
-    reads 15-19 % high (the strict xfail below), so a pass here is not convergence; it fails a
-    solver whose run-up weight is 10 % off at the coarse level."""
+    reads 15-19 % high (the strict xfail below), so a pass here is not convergence (at this l0 the
+    run-up jet is a few particles thick and climbs half as high: experiments/dambreak_plateau.py);
+    it fails a solver whose run-up weight is 10 % off at the coarse level."""
     for p, (sim, ref) in lobovsky.metrics.items():
         assert abs(sim["plateau"] / ref["plateau"] - 1) < 0.10, (p, sim, ref)
 
@@ -127,13 +128,15 @@ def test_dambreak_impact_time_lobovsky_fine(lobovsky_fine):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the plateau reads 15-19 % high at l0 = 0.01: a known limitation "
-                                       "(docs/limitations.md, docs/formulation.md)")
+@pytest.mark.xfail(strict=True, reason="the plateau reads 15-19 % high at l0 = 0.01 and converges there (+19.6 % at "
+                                       "0.007): a known limitation (docs/limitations.md, docs/formulation.md)")
 def test_dambreak_plateau_lobovsky_fine(lobovsky_fine):
     """The pressure plateau (mean p over t sqrt(g/H) in [4, 5.5), the run-up's weight, before the
     returning wave) against Lobovsky et al. (2014), J. Fluids Struct. 48: within 10 % at both
     sensors (measured 0.646 and 0.589 rho g H), at l0 = 0.01.  Known to fail (strict xfail, so that
     a fix shows): +19.2 % and +15.0 % (Lee's collision: +18.4 % and +17.2 %).  At l0 = 0.02 the
-    default reads +2.4 % and +2.2 % (test_dambreak_plateau_lobovsky), which does not survive refinement."""
+    default reads +2.4 % and +2.2 % (test_dambreak_plateau_lobovsky), which does not survive refinement:
+    the coarse jet is under-resolved, and from l0 = 0.01 to 0.007 the plateau moves 1.5 %
+    (experiments/dambreak_plateau.py), so it converges about 19 % above this measured realisation."""
     for p, (sim, ref) in lobovsky_fine.metrics.items():
         assert abs(sim["plateau"] / ref["plateau"] - 1) < 0.10, (p, sim, ref)

@@ -137,3 +137,28 @@ def test_density_rate_of_linear_velocity():
     h = 1e-9
     fd = (kernels.weight_np(x + h, 2.1 * l0) - kernels.weight_np(x - h, 2.1 * l0)) / (2 * h)
     np.testing.assert_allclose(np.asarray(kernels.weight_derivative(jnp.asarray(x), 2.1 * l0)), fd, rtol=1e-6)
+
+
+def test_mixed_pairs_keep_float64_positions_differences():
+    """Pairs of float64 positions in a float32 table (solver.precision = 'mixed') carry r_j - r_i
+    to float32's precision of the difference (relative 1e-7 of l0), where a float32 position 10 m
+    from the origin is rounded to 1e-6 m, 1e-4 of l0: the number density of a lattice 10 m out
+    is n0 within 1e-6 in the mixed table (measured 1.2e-7) and off by more than a hundred times
+    that in float32 (measured 5.3e-5).
+    Reference: the lattice's own n0 (kernels.reference)."""
+    l0, dim = 0.01, 2
+    pos, ref, _ = lattice_pairs(dim, 16, l0)
+    far = pos + np.array([10.0 + 1.234567e-3, 10.0 + 7.654321e-4])
+    active = np.ones(len(far), bool)
+    spec = neighbors.allocate(far, active, 4.0 * l0, far.min(0) - l0, far.max(0) + l0)
+    nl = neighbors.build(spec, jnp.asarray(far), jnp.asarray(active))
+    mixed = ops.pairs(jnp.asarray(far, jnp.float64), nl.idx, 2.1 * l0, 4.0 * l0, jnp.float32)
+    single = ops.pairs(jnp.asarray(far, jnp.float32), nl.idx, 2.1 * l0, 4.0 * l0)
+    assert all(a.dtype == jnp.float32 for a in (*mixed.rij, mixed.r2, mixed.w_nd, mixed.w_lap))
+    # the operators cast their field to the table's dtype
+    assert ops.divergence(mixed, jnp.asarray(far), dim, ref.n0_nd).dtype == jnp.float32
+    inner = np.all((pos > 3 * l0) & (pos < 13 * l0), axis=1)
+    err_mixed = np.abs(np.asarray(ops.number_density(mixed))[inner] / ref.n0_nd - 1).max()
+    err_single = np.abs(np.asarray(ops.number_density(single))[inner] / ref.n0_nd - 1).max()
+    assert err_mixed < 1e-6, err_mixed
+    assert err_single > 100 * err_mixed and err_single > 1e-5, (err_single, err_mixed)

@@ -23,6 +23,29 @@ def test_sampling_points_move_into_the_fluid():
     np.testing.assert_allclose(q, [[1.5 * L0, 0.05], [0.40 - 1.5 * L0, 0.1], [0.2, 1.5 * L0]], rtol=0, atol=1e-12)
 
 
+def test_footprint_fixed_in_metres():
+    """probe.offset_m / probe.radius_m fix the footprint in metres at every l0 (the l0 multiples
+    shrink it as l0 shrinks); set to the multiples' values at one l0 they give the same points and
+    the same Static radius; a radius below l0 / 2 is refused, naming probe.radius_m."""
+    import pytest
+
+    from mpsjax import config, problem
+
+    base = {"probes": [{"name": "R", "position": [0.4, 0.1]}]}
+    for l0 in (0.04, 0.02):
+        cfg = small_cfg(l0=l0, probe__offset_m=0.06, probe__radius_m=0.084, **base)
+        assert probes.footprint(cfg) == (0.06, 0.084)
+        np.testing.assert_allclose(probes.sampling_points(cfg, np.array([0.4, 0.4])), [[0.34, 0.1]], atol=1e-12)
+        assert problem.build(cfg).static.probe.radius == 0.084
+    same = small_cfg(probe__offset_m=1.5 * L0, probe__radius_m=2.1 * L0, probe__offset=4.0, probe__radius=5.0, **base)
+    deflt = small_cfg(probe__offset=1.5, **base)
+    np.testing.assert_array_equal(probes.sampling_points(same, np.array([0.4, 0.4])),
+                                  probes.sampling_points(deflt, np.array([0.4, 0.4])))
+    assert probes.footprint(deflt) == (1.5 * L0, 2.1 * L0)
+    with pytest.raises(config.ConfigError, match=r"probe\.radius_m .*>= l0 / 2"):
+        small_cfg(probe__radius_m=0.01, **base)
+
+
 def _st(radius, particles="fluid"):
     return SimpleNamespace(probe=SimpleNamespace(radius=radius, particles=particles), l0=L0, extent=(0.4, 0.4), closed=False)
 

@@ -34,42 +34,87 @@ def test_speed_bound_default():
 
 
 def test_library_sets_no_jax_flag_and_float64_needs_x64():
-    """import mpsjax (and its driver) leaves jax_enable_x64 alone; a float64 config then gets a
-    clear ConfigError naming solver.precision, not silently float32 arrays."""
+    """import mpsjax (and its driver) leaves jax_enable_x64 alone; a float64 or mixed config then
+    gets a clear ConfigError naming solver.precision, not silently float32 arrays."""
     import subprocess
     import sys
 
     code = ("import jax, mpsjax, mpsjax.simulate\n"
             "assert not jax.config.jax_enable_x64, 'x64 turned on by import'\n"
             "cfg = mpsjax.load('hydrostatic', {'solver.precision': 'float64'})\n"
-            "try:\n    mpsjax.build(cfg)\nexcept mpsjax.ConfigError as e:\n    print('ERR', e)\n")
+            "try:\n    mpsjax.build(cfg)\nexcept mpsjax.ConfigError as e:\n    print('ERR', e)\n"
+            "try:\n    mpsjax.build(cfg.with_overrides({'solver.precision': 'mixed'}))\n"
+            "except mpsjax.ConfigError as e:\n    print('ERR', e)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert "ERR solver.precision" in r.stdout and "jax_enable_x64" in r.stdout
+    assert "ERR solver.precision = 'float64'" in r.stdout and "jax_enable_x64" in r.stdout
+    assert "ERR solver.precision = 'mixed'" in r.stdout
 
 
-def test_float32_matches_float64(tmp_path):
-    """The same short scene (still water, l0 = 0.02, 0.1 s) in float32 and float64: probe means
-    agree within 1 %, and each run's particle state (positions, velocities, pressures, time, the
-    neighbour list's reference positions) is held in its precision: a float32 run that silently ran
-    in float64 (or the reverse) fails.  The two runs are not bitwise equal."""
+def test_float32_and_mixed_match_float64(tmp_path):
+    """The same short scene (still water, l0 = 0.02, 0.1 s) in float32, mixed and float64: probe
+    means agree within 1 %, and each run's particle state (positions, velocities, pressures, time,
+    the neighbour list's reference positions) is held in its state precision (float64 under
+    'mixed'): a float32 run that silently ran in float64 (or the reverse) fails.  No two runs are
+    bitwise equal (a 'mixed' run that silently ran all in float64 or all in float32 fails)."""
     res, pos = {}, {}
-    for prec in ("float32", "float64"):
+    for prec in ("float32", "mixed", "float64"):
         cfg = config.load(os.path.join(CONFIGS, "hydrostatic.toml"),
                           {"l0": 0.02, "run.end_time": 0.1, "run.settle_time": 0.0, "solver.precision": prec,
-                           "solver.cg_tol": 1e-5 if prec == "float32" else 1e-8})
+                           "solver.cg_tol": 1e-8 if prec == "float64" else 1e-5})
         s = simulate.run(cfg, str(tmp_path / prec), progress=False)
         assert s["status"] == "ok"
         st = s["state"]
+        held = np.dtype("float32" if prec == "float32" else "float64")
         floats = [a for a in jax.tree.leaves(st) if np.issubdtype(np.asarray(a).dtype, np.floating)]
         assert len(floats) >= 4  # pos, vel, p, t (and the list's reference positions)
-        assert all(np.asarray(a).dtype == np.dtype(prec) for a in floats), [np.asarray(a).dtype for a in floats]
-        assert all(np.asarray(a).dtype == np.dtype(prec) for a in (st.pos, st.vel, st.p, st.t))
+        assert all(np.asarray(a).dtype == held for a in floats), [np.asarray(a).dtype for a in floats]
+        assert all(np.asarray(a).dtype == held for a in (st.pos, st.vel, st.p, st.t))
         pos[prec] = np.asarray(st.pos, np.float64)
         d = read_series(str(tmp_path / prec / "series.csv"))
         res[prec] = np.array([np.mean(d["P1"]), np.mean(d["P2"])])
     np.testing.assert_allclose(res["float32"], res["float64"], rtol=0.01)
+    np.testing.assert_allclose(res["mixed"], res["float64"], rtol=0.01)
     assert not np.array_equal(pos["float32"], pos["float64"])
+    assert not np.array_equal(pos["mixed"], pos["float64"])
+    assert not np.array_equal(pos["mixed"].astype(np.float32), pos["float32"].astype(np.float32))
+
+
+def test_mixed_precision_does_its_pair_work_in_float32():
+    """Under solver.precision = 'mixed' the step's (N, K) pair arithmetic is float32 and its CG
+    runs on float32 vectors, while under 'float64' it is float64: counted in the step's jaxpr
+    (multiplications and divisions on (N, K) arrays; the float64 ones left under 'mixed' are at
+    most a tenth: the position differences are taken in float64 before the cast)."""
+    from mpsjax import step
+
+    def count(prec):
+        cfg = config.load(os.path.join(CONFIGS, "hydrostatic.toml"), {"l0": 0.03, "solver.precision": prec})
+        pb = problem.build(cfg)
+        jp = jax.make_jaxpr(step.make_step(pb.static))(problem.init_state(pb.static, pb.consts, pb.params), pb.params,
+                                                       pb.consts)
+        n, k = pb.consts.kind.shape[0], pb.static.spec.capacity
+        seen = {"float32": 0, "float64": 0}
+
+        def walk(j):
+            for e in j.eqns:
+                if e.primitive.name in ("mul", "div"):
+                    a = e.outvars[0].aval
+                    if a.shape == (n, k) or (len(a.shape) == 2 and a.shape[0] == n and a.shape[1] >= 8):
+                        seen[str(a.dtype)] = seen.get(str(a.dtype), 0) + 1
+                for v in e.params.values():
+                    for q in (v if isinstance(v, (list, tuple)) else [v]):
+                        if hasattr(q, "jaxpr"):
+                            walk(q.jaxpr)
+                        elif hasattr(q, "eqns"):
+                            walk(q)
+
+        walk(jp.jaxpr)
+        return seen
+
+    mixed, f64 = count("mixed"), count("float64")
+    assert f64["float32"] == 0 and f64["float64"] > 20, f64
+    assert mixed["float32"] >= 0.9 * f64["float64"], (mixed, f64)
+    assert mixed["float64"] <= 0.1 * f64["float64"], (mixed, f64)
 
 
 def test_seed_jitters_the_lattice_reproducibly():
