@@ -55,7 +55,7 @@ def main(argv=None):
                                  "solver.dt": 1e-3 if a.l0 >= 0.015 else 5e-4, "run.end_time": T, "run.settle_time": a.settle_time,
                                  "run.output_interval": 0.01, "run.peak_after": a.peak_after, "motion.roll_amplitude": a.roll,
                                  "motion.ramp_time": a.ramp_time,
-                                 "solver.precision": "float64", "run.progress": False, a.param: a.value})
+                                 "solver.precision": "float64", "solver.cg_tol": 1e-8, "run.progress": False, a.param: a.value})
     horizons = [h for h in (float(v) for v in a.horizons.split(",")) if h <= T + 1e-9]
     temps = [float(v) for v in a.temperatures.split(",")]
     dhs = [float(v) for v in a.dh.split(",")]

@@ -52,19 +52,19 @@ H0 = 0.15
 # as the design search's l0 = 0.02 level).
 SCENES = {
     "issue": {"baffles.0.height": H0, "l0": 0.02, "run.settle_time": 0.05, "run.end_time": 0.25,
-              "solver.precision": "float64", "run.progress": False},
+              "solver.precision": "float64", "solver.cg_tol": 1e-8, "run.progress": False},
     "ramp": {"baffles.0.height": H0, "l0": 0.02, "baffles.0.thickness": 0.02, "solver.dt": 1e-3,
              "run.end_time": 1.5, "run.peak_after": 0.2, "motion.ramp_time": 0.5,
-             "solver.precision": "float64", "run.progress": False},
+             "solver.precision": "float64", "solver.cg_tol": 1e-8, "run.progress": False},
     # the same first impacts, the design variable the roll amplitude (it enters after settling)
     "ramp_amplitude": {"baffles.0.height": H0, "l0": 0.02, "baffles.0.thickness": 0.02, "solver.dt": 1e-3,
                        "run.end_time": 1.5, "run.peak_after": 0.2, "motion.ramp_time": 0.5,
-                       "motion.roll_amplitude": 4.0, "solver.precision": "float64", "run.progress": False},
+                       "motion.roll_amplitude": 4.0, "solver.precision": "float64", "solver.cg_tol": 1e-8, "run.progress": False},
     # as ramp_amplitude without the relaxed start (forward-mode tangents of a motion parameter are
     # NaN when run.settle_time > 0: a bug found here, docs/limitations.md)
     "ramp_amplitude_nosettle": {"baffles.0.height": H0, "l0": 0.02, "baffles.0.thickness": 0.02, "solver.dt": 1e-3,
                                 "run.end_time": 1.5, "run.peak_after": 0.2, "motion.ramp_time": 0.5, "run.settle_time": 0.0,
-                                "motion.roll_amplitude": 4.0, "solver.precision": "float64", "run.progress": False},
+                                "motion.roll_amplitude": 4.0, "solver.precision": "float64", "solver.cg_tol": 1e-8, "run.progress": False},
 }
 # Each scene's design variable and the ladder's spacing (config units): 0.1 % of a design range
 # (baffle height 0.10-0.30 m: 2e-4 m would be 0.1 %; the default 1e-4 m keeps issue 26's 0.1 mm

@@ -25,7 +25,7 @@ def main(argv=None):
     ap.add_argument("--remat", default="none,chunk,step,both")
     a = ap.parse_args(argv)
     cfg = config.load(str(_common.CONFIGS / "study_case2.toml"),
-                      {"l0": a.l0, "run.end_time": a.end_time, "run.settle_time": 0.0, "solver.precision": "float64",
+                      {"l0": a.l0, "run.end_time": a.end_time, "run.settle_time": 0.0, "solver.precision": "float64", "solver.cg_tol": 1e-8,
                        "baffles.0.thickness": max(0.014, a.l0)})
     prob = problem.build(cfg)
     design, obj = Design.of(cfg, ["baffles.0.height"]), objectives.parse(cfg, "peak:P1")

@@ -12,6 +12,13 @@ start, 5 ms rows) at --l0 for --end-time s, once per variant (VARIANTS below):
   realisation, whose difference from f64 is the yardstick the other rows' differences are read
   against (a difference inside it is not one that the run can show);
 - ``f32``: float32 at the same dt (cg_tol 1e-6: float32 cannot reach 1e-8): the cost of precision alone;
+- ``f64_seed2``: a third float64 realisation (run.seed = 2; in the reference mean where it ran):
+  is two realisations' difference the scatter of a realisation?
+- ``f32_seed1``: f32 with run.seed = 1, float32's own second realisation (is f32's difference
+  from the reference a bias, or float32's scatter?);
+- ``f64_tol1e-6``: float64 at f32's CG tolerance, 1e-6: the tolerance's part of f32's difference;
+- ``mixed``, ``mixed_seed1``: solver.precision = 'mixed' (positions, velocities, pressure and the
+  clock in float64; the pair work and the CG in float32, at f32's tolerance), two realisations;
 - ``f64_cfl1.25e-3``: float64, dt_control = 'cfl', steps of 1.25e-3 s split into up to 3 substeps
   (down to 4.2e-4 s) at cfl_target 0.2: the cost of the adaptive step alone;
 - ``f32_cfl1.25e-3``, ``f32_cfl2.5e-3`` (up to 5 substeps, down to 5e-4 s; solver.substep_gamma
@@ -24,8 +31,8 @@ start, 5 ms rows) at --l0 for --end-time s, once per variant (VARIANTS below):
 The record step stays a divisor of the configs' 5 ms rows (4 or 2 steps a row), so every variant's
 rows are the same 5 ms box filter.  Per run: status; simulated time; the reported peaks of P1 and
 P2 (summary.json, t >= 0.1 s) and the cycle-peak means (mpsjax.objectives "cyclepeak:P1", the
-design objective), each also as % from its case's reference, the mean of the two float64
-realisations (f64, f64_seed1), with their own difference beside it (:func:`compare`); summary.json's time_step (mean
+design objective), each also as % from its case's reference, the mean of its float64
+realisations (f64, f64_seed1 and f64_seed2 where it ran), with their spread beside it (:func:`compare`); summary.json's time_step (mean
 and smallest substep, the fraction of steps split); worst CFL; wall time and wall s per simulated
 s (other runs were on the machine unless the table says otherwise: ratios between rows of one
 table are what to read, and only where the rows ran side by side under the same load).
@@ -56,7 +63,17 @@ VARIANTS = {
     "f64": ("float64, fixed dt 5e-4 (the reference)", {**F64, "solver.dt": 5e-4}),
     "f64_seed1": ("float64, fixed dt 5e-4, run.seed 1 (a second realisation of the reference: its spread)",
                   {**F64, "solver.dt": 5e-4, "run.seed": 1}),
+    "f64_seed2": ("float64, fixed dt 5e-4, run.seed 2 (a third realisation)",
+                  {**F64, "solver.dt": 5e-4, "run.seed": 2}),
     "f32": ("float32, fixed dt 5e-4", {**F32, "solver.dt": 5e-4}),
+    "f32_seed1": ("float32, fixed dt 5e-4, run.seed 1 (float32's own second realisation)",
+                  {**F32, "solver.dt": 5e-4, "run.seed": 1}),
+    "f64_tol1e-6": ("float64, fixed dt 5e-4, cg_tol 1e-6 (float32's tolerance in float64)",
+                    {**F64, "solver.cg_tol": 1e-6, "solver.dt": 5e-4}),
+    "mixed": ("mixed precision (float64 state, float32 pair work and CG at cg_tol 1e-6), fixed dt 5e-4",
+              {"solver.precision": "mixed", "solver.cg_tol": 1e-6, "solver.dt": 5e-4}),
+    "mixed_seed1": ("mixed precision, fixed dt 5e-4, run.seed 1", {"solver.precision": "mixed", "solver.cg_tol": 1e-6,
+                                                                  "solver.dt": 5e-4, "run.seed": 1}),
     "f64_cfl1.25e-3": ("float64, cfl control: steps of 1.25e-3 in up to 3 substeps, cfl_target 0.2",
                        {**F64, "solver.dt": 1.25e-3, "solver.dt_control": "cfl",
                         "solver.max_substeps": 3, "solver.cfl_target": 0.2}),
@@ -73,6 +90,10 @@ VARIANTS = {
                       {**F32, "solver.dt": 2.5e-3, "solver.dt_control": "cfl", "solver.max_substeps": 5,
                        "solver.cfl_target": 0.2, "solver.substep_gamma": "constant"}),
 }
+
+
+ROW_KEYS = ("status", "simulated_s", "message", "peak_P1_Pa", "cyclepeak_P1_Pa", "peak_P2_Pa", "cyclepeak_P2_Pa",
+            "mean_substep_s", "min_substep_s", "split_fraction", "worst_cfl", "cg_mean", "wall_s", "wall_per_sim_s")
 
 
 def measure(cfg, out: str, s: dict) -> dict:
@@ -92,30 +113,33 @@ def measure(cfg, out: str, s: dict) -> dict:
     return row
 
 
+REALISATIONS = ("f64", "f64_seed1", "f64_seed2")  # the float64 runs at dt = 5e-4 whose mean is the reference
+
+
 def compare(rows: list[dict]) -> list[dict]:
     """Each row with its peaks' and cycle-peak means' % from the reference of its case, the mean
-    of its two float64 realisations (f64 and f64_seed1; f64 alone where the second is missing,
+    of its float64 realisations (REALISATIONS that ran; f64 alone where no second one did,
     the float32 run at Δt = 5e-4 where no float64 run was made; column ``reference``),
-    with the two realisations' own difference beside it (``spread_*_%``, |f64 - f64_seed1| over
-    their mean: a difference of that size is not one the runs can show), and its wall time
-    against the f64 row's."""
+    with the realisations' own spread beside it (``spread_*_%``, their largest minus their
+    smallest over their mean: a difference of that size is not one the runs can show), and its
+    wall time against the f64 row's."""
     keys = ("peak_P1_Pa", "peak_P2_Pa", "cyclepeak_P1_Pa", "cyclepeak_P2_Pa")
     num = lambda v: None if v in (None, "") else float(v)  # noqa: E731
     refs = {}
     for case in {r["case"] for r in rows}:
-        real = [r for r in rows if r["case"] == case and r["variant"] in ("f64", "f64_seed1") and r["status"] == "ok"]
+        real = [r for r in rows if r["case"] == case and r["variant"] in REALISATIONS and r["status"] == "ok"]
         real = real or [r for r in rows if r["case"] == case and r["variant"] == "f32" and r["status"] == "ok"]
         if real:
             vals = {k: [num(r.get(k)) for r in real if num(r.get(k)) is not None] for k in keys}
             refs[case] = ({k: float(np.mean(v)) if v else None for k, v in vals.items()},
-                          {k: 100 * abs(v[0] - v[1]) / np.mean(v) if len(v) == 2 else None for k, v in vals.items()},
+                          {k: 100 * (max(v) - min(v)) / np.mean(v) if len(v) >= 2 else None for k, v in vals.items()},
                           next((r for r in real if r["variant"] == "f64"), None))
     out = []
     for r in rows:
         r = dict(r)
         mean, spread, f64 = refs.get(r["case"], ({}, {}, None))
-        r["reference"] = ("f64 + f64_seed1" if any(x["case"] == r["case"] and x["variant"] == "f64_seed1" for x in rows)
-                          else "f64" if f64 else "f32" if mean else None)
+        names = [x["variant"] for x in rows if x["case"] == r["case"] and x["variant"] in REALISATIONS and x["status"] == "ok"]
+        r["reference"] = (" + ".join(names) if len(names) >= 2 else "f64" if f64 else "f32" if mean else None)
         for k in keys:
             a, b = num(r.get(k)), mean.get(k)
             name = k.removesuffix("_Pa")
@@ -163,6 +187,10 @@ def main(argv=None):
     if a.overhead:
         return overhead(7, 50, a.out or _common.RESULTS / "time_step_overhead.csv")
     out_csv = a.out or _common.RESULTS / f"time_step_l0_{a.l0:g}.csv"
+    # a row neither run now nor cached under --work (another machine's run) is read back from the
+    # CSV this script wrote before, so that running one variant keeps the table's other rows
+    before = {(str(r["case"]), r["variant"]): r for r in (_common.read_rows(out_csv) if pathlib.Path(out_csv).exists() else [])
+              if float(r["l0"]) == a.l0 and float(r["end_time"]) == a.end_time}
     rows = []
     for case in a.cases:
         for name, (label, ov) in VARIANTS.items():
@@ -171,7 +199,10 @@ def main(argv=None):
             head = {"case": case, "variant": name, "label": label, "l0": a.l0, "end_time": a.end_time}
             row = _common.variant_row(pathlib.Path(out, "time_step.json"), not a.cached and (not a.only or name in a.only),
                                       _common.CONFIGS / f"study_case{case}.toml", over, head, out, measure, fresh=a.fresh)
+            if row is None and (str(case), name) in before:
+                row = {**{k: v for k, v in before[(str(case), name)].items() if k in ROW_KEYS}, **head}
             if row is not None:
+                row["label"] = label  # the variant's current wording (a cached row keeps the one it ran under)
                 rows.append(row)
                 print(row, flush=True)
     return _common.write_rows(compare(rows), out_csv)
