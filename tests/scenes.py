@@ -17,12 +17,13 @@ dt = 1e-3
 # the reference study's Case 2 (configs/study_case2.toml: baffle on the left wall) coarsened for
 # design tests: l0 = 0.02 (about 700 fluid particles), a 2-degree roll, 0.15 s after a 0.05 s
 # relaxed start (short: the equivalence and gradient checks need no settled pressure, and design
-# gradients part from finite differences over longer horizons), float64.  Shared by test_sweep, test_gradients, test_optimize and the notebook
+# gradients part from finite differences over longer horizons), float64 at the package's CG
+# tolerance (the config ships float32 at 1e-6).  Shared by test_sweep, test_gradients, test_optimize and the notebook
 # test, so they share one compilation.
 DESIGN_OVERRIDES = {
     "l0": 0.02, "baffles.0.thickness": 0.02, "baffles.0.height": 0.15, "solver.dt": 1e-3,
     "run.end_time": 0.15, "run.settle_time": 0.05, "run.output_interval": 0.01, "run.peak_after": 0.02,
-    "motion.roll_amplitude": 2.0, "solver.precision": "float64", "run.progress": False,
+    "motion.roll_amplitude": 2.0, "solver.precision": "float64", "solver.cg_tol": 1e-8, "run.progress": False,
     # the package's default gradient form: the 2-degree roll needs nothing else, and the design
     # tests' measured landscape (the optimiser against a fine sweep) is this form's; the study
     # configs' (P_j + P_i) form, for the 8-degree roll, makes peak P1 over 0.15 s rougher in the
