@@ -5,7 +5,7 @@
 
 Runs configs/dambreak_lobovsky.toml (as experiments/dambreak_lobovsky.py does: dt scaled with l0
 from 5e-4 s at 0.01 m, 2 ms rows) at each l0 with a particle snapshot every 4 ms through the
-plateau window, t* = t sqrt(g/H) in [4, 5.5) (analysis.PLATEAU_WINDOW: t = 0.700-0.960 s, 66
+plateau window, t* = t sqrt(g/H) in [4, 5.5) (analysis.PLATEAU_WINDOW: t = 0.699-0.959 s, 66
 snapshots), and reads from the same snapshots:
 
 - the wall pressure at the paper's sensors 1 (3 mm) and 3 (30 mm), p* = p / (rho g H), averaged

@@ -70,10 +70,15 @@ def cmd_grid(a) -> None:
     os.makedirs(a.work, exist_ok=True)
     rows_out = []
     OUT.mkdir(parents=True, exist_ok=True)
+    committed = committed_rows(OUT / f"grid_l0_{a.l0:g}.csv")
     for L in LENGTHS:
         cache = os.path.join(a.work, f"grid_l0_{a.l0:g}_L{L:g}.json")
         if os.path.exists(cache):
             rows_out += json.load(open(cache))
+            continue
+        done = [r for r in committed if abs(r["length"] - L) < 1e-9]
+        if len(done) == len(HEIGHTS) * len(SEEDS):  # finished in an earlier checkout: the committed CSV's rows
+            rows_out += done
             continue
         if a.cached_only:
             continue
@@ -89,6 +94,14 @@ def cmd_grid(a) -> None:
         print(f"grid: length {L:g}: {len(chunk)} members in {wall:.0f} s", flush=True)
         _common.write_csv(rows_out, OUT / f"grid_l0_{a.l0:g}.csv")  # each length as it finishes: commit it
     _common.write_csv(rows_out, OUT / f"grid_l0_{a.l0:g}.csv")
+
+
+def committed_rows(path) -> list[dict]:
+    """The grid CSV's rows (a committed, possibly partial grid), numbers as floats; [] if absent."""
+    if not os.path.exists(path):
+        return []
+    num = ("height", "length", "chunk_wall_s", *SPECS)
+    return [{**r, **{k: float(r[k]) for k in num if k in r}, "seed": int(r["seed"])} for r in _common.read_rows(path)]
 
 
 def cmd_optimize(a) -> None:

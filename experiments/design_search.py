@@ -3,6 +3,7 @@
 
     python experiments/design_search.py run [--max-level 0.01]   # resumable, level by level
     python experiments/design_search.py basin                    # the low basin's heights at l0 = 0.014
+    python experiments/design_search.py basin_more               # 12 more seeds at 0.10 m, l0 = 0.014
     python experiments/design_search.py analyse                  # tables and figure from the CSVs
 
 Levels (float32, cg_tol 1e-6, the study's form of the solver as ``configs/study_case2.toml``):
@@ -62,6 +63,11 @@ OUT = _common.RESULTS / "design_search"
 BASIN_L0 = 0.014
 BASIN_HEIGHTS = (0.066667, 0.1)
 BASIN_SEEDS = 4
+# The P1 basin at 0.10 m was left undecided by its 4 seeds (+43 Pa, Welch z +1.0, scatter 84 Pa over
+# seeds); chosen before running from that scatter: 12 more seeds (16 in all), the count that gives
+# z = 2 if the gap stays (`basin_more` step, written beside the basin CSV).
+BASIN_MORE_HEIGHT = 0.1
+BASIN_MORE_SEEDS = tuple(range(BASIN_SEEDS + 1, 17))
 
 
 def scene(l0: float):
@@ -87,8 +93,8 @@ def cmd_run(a) -> None:
     log(f"search done: {sum(len(lv['rows']) for lv in res['levels'])} members")
 
 
-def basin_path(out: str) -> str:
-    return os.path.join(out, "basin", f"l0_{BASIN_L0:g}.csv")
+def basin_path(out: str, more: bool = False) -> str:
+    return os.path.join(out, "basin", f"l0_{BASIN_L0:g}{'_more' if more else ''}.csv")
 
 
 def cmd_basin(a) -> None:
@@ -96,15 +102,17 @@ def cmd_basin(a) -> None:
     --runs/basin_l0_X, its members written to out/basin/l0_X.csv (the level CSV's columns)."""
     from mpsjax import objectives, search, sweep
 
+    more = a.step == "basin_more"
+    heights, seeds = ([BASIN_MORE_HEIGHT], list(BASIN_MORE_SEEDS)) if more else (list(BASIN_HEIGHTS), list(range(1, BASIN_SEEDS + 1)))
     cfg = scene(BASIN_L0)
-    d = os.path.join(a.runs, f"basin_l0_{BASIN_L0:g}")
+    d = os.path.join(a.runs, f"basin_l0_{BASIN_L0:g}{'_more' if more else ''}")
     t0 = time.perf_counter()
-    sweep.sweep(cfg, KEY, list(BASIN_HEIGHTS), d, seeds=list(range(1, BASIN_SEEDS + 1)), resume=os.path.isdir(d),
-                progress=a.progress)
+    sweep.sweep(cfg, KEY, heights, d, seeds=seeds, resume=os.path.isdir(d), progress=a.progress)
     rows = search.member_rows(d, {sp: objectives.parse(cfg, sp) for sp in SPECS}, BASIN_L0, 0)
-    os.makedirs(os.path.dirname(basin_path(a.out)), exist_ok=True)
-    search.write_level(basin_path(a.out), rows, SPECS)
-    print(f"basin: {len(rows)} members in {time.perf_counter() - t0:.0f} s -> {basin_path(a.out)}", flush=True)
+    path = basin_path(a.out, more)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    search.write_level(path, rows, SPECS)
+    print(f"{a.step}: {len(rows)} members in {time.perf_counter() - t0:.0f} s -> {path}", flush=True)
 
 
 def basin_section(levels, out: str) -> list[str]:
@@ -117,6 +125,12 @@ def basin_section(levels, out: str) -> list[str]:
     if not os.path.exists(path) or not level:
         return []
     basin = search.read_level(path, SPECS)
+    more = basin_path(out, True)
+    n_more = 0
+    if os.path.exists(more):  # the 0.10 m seeds added by `basin_more`
+        extra = search.read_level(more, SPECS)
+        n_more = len(extra)
+        basin = basin + extra
     both = level[0] + basin
     rows_md = []
     for spec in SPECS:
@@ -138,7 +152,10 @@ def basin_section(levels, out: str) -> list[str]:
     return ["## The low basin at l0 = %g" % BASIN_L0, "",
             f"Heights {', '.join(f'{x:.3f}' for x in BASIN_HEIGHTS)} m (the basin of the second minimum at l0 = 0.03, "
             f"chosen before running) with {BASIN_SEEDS} seeds each at l0 = {BASIN_L0:g} (`python experiments/design_search.py "
-            "basin`), against that level's own members; the statistics pool both (the level's std over seeds).", "",
+            "basin`), against that level's own members; the statistics pool both (the level's std over seeds)."
+            + (f" {BASIN_MORE_HEIGHT:.2f} m has {n_more} more seeds ({BASIN_MORE_SEEDS[0]}-{BASIN_MORE_SEEDS[-1]}, "
+               "`python experiments/design_search.py basin_more`), their count chosen before running from the "
+               "4-seed scatter." if n_more else ""), "",
             _common.markdown_table(rows_md, {"objective": "objective", "basin height, m": "height", "its mean, Pa": "mean",
                                              "std over seeds, Pa: basin / best": "std",
                                              "the level's best, m: mean +- 95 %": "best",
@@ -151,7 +168,7 @@ def basin_section(levels, out: str) -> list[str]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("step", choices=["run", "basin", "analyse"])
+    ap.add_argument("step", choices=["run", "basin", "basin_more", "analyse"])
     ap.add_argument("--max-level", type=float, default=0.01, help="the finest l0 to run (default %(default)s)")
     ap.add_argument("--runs", default=os.environ.get("MPSJAX_SEARCH_RUNS", os.path.join(ROOT, "runs", "design_search")))
     ap.add_argument("--progress", action="store_true", help="the sweeps' progress bars on stderr")
@@ -169,7 +186,7 @@ def main(argv=None) -> int:
     except RuntimeError:
         pass
     _common.setup(x64=False)  # the scene is float32
-    cmd_basin(a) if a.step == "basin" else cmd_run(a)
+    cmd_basin(a) if a.step.startswith("basin") else cmd_run(a)
     return 0
 
 
