@@ -1,9 +1,24 @@
 #!/bin/bash
 # The README tour, one command at a time (warm persistent cache of this checkout; run it alone):
 #   bash experiments/readme_tour.sh          # writes experiments/results/readme_tour/times.txt and each log
+#   bash experiments/readme_tour.sh sweep    # the sweep row alone, float32 (as shipped) and float64: sweep_times.txt, sweep_peaks.csv
 cd "$(dirname "$0")/.." && . .venv/bin/activate
 OUT=${OUT:-experiments/results/readme_tour}; mkdir -p "$OUT"
 t() { local name=$1; shift; local t0=$(date +%s.%N); "$@" > $OUT/$name.log 2>&1; local rc=$?; local t1=$(date +%s.%N); echo "$name rc=$rc $(echo "$t1 - $t0" | bc) s" >> $OUT/times.txt; }
+if [ "$1" = "sweep" ]; then  # the sweep row alone, as study_case2 ships (float32) and in float64, each cold then warm
+  S="mpsjax sweep configs/study_case2.toml --param baffles.0.height --values 0.08:0.23:4 --set l0=0.02 --set run.end_time=1"
+  F64="--set solver.precision=float64 --set solver.cg_tol=1e-8"
+  rm -f $OUT/sweep_times.txt
+  for v in f32_cold f32_warm f64_cold f64_warm; do
+    rm -rf runs/tour_sweep_$v; case $v in f64*) X=$F64;; *) X=;; esac
+    [ "${v#*_}" = cold ] && C=$(mktemp -d)  # a fresh persistent cache: cold, then the warm run reuses it
+    t0=$(date +%s.%N); MPSJAX_CACHE=$C $S $X --out runs/tour_sweep_$v > $OUT/sweep_$v.log 2>&1; rc=$?; t1=$(date +%s.%N)
+    echo "sweep_$v rc=$rc $(echo "$t1 - $t0" | bc) s" >> $OUT/sweep_times.txt
+  done
+  paste -d, <(cut -d, -f1,3,4 runs/tour_sweep_f32_warm/sweep.csv) <(cut -d, -f3,4 runs/tour_sweep_f64_warm/sweep.csv) \
+    | sed '1s/.*/height,peak_P1_f32,peak_P2_f32,peak_P1_f64,peak_P2_f64/' > $OUT/sweep_peaks.csv
+  exit 0
+fi
 rm -f $OUT/times.txt; rm -rf runs/tour_*
 t run mpsjax run configs/hydrostatic.toml --out runs/tour_hydrostatic
 t plot mpsjax plot runs/tour_hydrostatic
