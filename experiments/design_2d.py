@@ -148,7 +148,7 @@ def cmd_analyse(a) -> int:
     gpath, opath = OUT / f"grid_l0_{a.l0:g}.csv", OUT / f"optimize_l0_{a.l0:g}.json"
     if not gpath.exists():
         raise SystemExit(f"analyse: no {gpath} (run the grid first)")
-    rows = [{**r, **{k: float(r[k]) for k in ("height", "length", *SPECS)}} for r in _common.read_rows(gpath)]
+    rows = committed_rows(gpath)
     lines = [f"# Two design parameters: baffle height and length (written by `python experiments/design_2d.py analyse --l0 {a.l0:g}`)",
              "", f"Case 2 (the study form, 10 s, float32) at l0 = {a.l0:g}: the grid, {len(HEIGHTS)} heights x "
              f"{len(LENGTHS)} lengths x {len(SEEDS)} seeds ({len(rows)} member-runs, {sum(r['status'] != 'ok' for r in rows)} not ok), "
