@@ -3,7 +3,10 @@ against the random-direction smoothed estimator inside projected Adam, in member
 same answer (issue 26).
 
     python experiments/design_2d.py grid       # 5 heights x 5 lengths x 2 seeds (resumable by length)
+    python experiments/design_2d.py grid --long  # lengths 0.39-0.45 m (a 0.42 m plate), and the stretch check
     python experiments/design_2d.py optimize   # mpsjax.optimize.optimize_directions from 2 starts
+    python experiments/design_2d.py surrogate  # the GP surrogate search over the grid's cells, replayed
+    python experiments/design_2d.py replay_check  # two grid members re-run in another batch: replay is exact?
     python experiments/design_2d.py analyse    # tables and figure from the two
 
 The scene is the landscape's (``configs/study_case2.toml``, the study form, 10 s of the 8-degree
@@ -15,11 +18,29 @@ length is traced: the config's 0.30 m plate of round(0.30 / l0) columns is stret
 Chosen before running:
 - the grid: heights 0.20-0.30 m (5, spacing 0.025 m; the 1-D landscape's minimum at this l0 lies
   at 0.25-0.267 m), lengths 0.24-0.36 m (5, spacing 0.03 m), seeds 1 and 2 (50 member-runs);
+- the long plates (--long, after the l0 = 0.02 grid put every objective's best on the 0.36 m
+  bound): lengths 0.39, 0.42 and 0.45 m at the same heights and seeds (30 member-runs), built from
+  a config plate of 0.42 m (21 columns at l0 = 0.02, stretched within 7 %); and the stretch check:
+  the 0.36 m plate from the 0.42 m build (columns 14 % short) at heights 0.25 and 0.275 m, seeds 1
+  and 2 (4 member-runs), against the grid's 0.36 m cells from the 0.30 m build (20 % long), which
+  says how much of a cell's value is the columns' spacing rather than the plate's length;
 - the optimiser: objective combined:P1+P2 (the design objective with the largest signal), starts
   (0.21, 0.35) and (0.29, 0.25) m (opposite corners, inside the grid), 4 antithetic pairs per
   point (seeds 1-4, common random numbers), smoothing and Adam step a tenth of each range
   (σ = 0.01 / 0.012 m), the significance rule (|z| >= 2 whole step; z from Hotelling's T² on
   2 slopes and 2 degrees of freedom), 2 iterations: 2 x 8 x 3 = 48 member-runs at most.
+
+- the surrogate search (mpsjax.surrogate over (height, length), one level; rules written after
+  the l0 = 0.02 grid was seen, run once as written, not tuned): its candidates are the grid's cells
+  (the same resolution), a cell costs its 2 seeds (2 member-runs, the grid's own members: a
+  replay, exact if `replay_check` finds the members reproduce in another batch); it starts from
+  5 cells of a Latin hypercube on the cell indices, then each round fits the GP to every member
+  so far (noise: the pooled variance over seeds) and runs 2 cells: first any missing 4-neighbour
+  of its declared best (the run cell of lowest posterior mean), then batch Thompson sampling
+  over the cells not run.  It stops when the posterior probability that the minimiser is a cell
+  not run is below 5 % and the declared best's neighbours are run.  Replayed from 10 initial
+  designs (Latin-hypercube seeds 0-9), on combined:P1+P2 (the optimiser's objective) and on
+  each probe, over the 0.24-0.36 m grid (the optimiser's bounds) and over 0.24-0.45 m.
 
 The grid's answer per objective: the best cell's mean with a 95 % interval (Student's t on the
 pooled std over seeds) and the cells not ruled out (interval's lower end at or below the best's
@@ -44,6 +65,10 @@ import _common
 KEYS = ("baffles.0.height", "baffles.0.length")
 HEIGHTS = np.round(np.linspace(0.20, 0.30, 5), 6)
 LENGTHS = np.round(np.linspace(0.24, 0.36, 5), 6)
+LONG_LENGTHS = np.round(np.linspace(0.39, 0.45, 3), 6)  # --long: built from a LONG_BASE plate
+ALL_LENGTHS = np.concatenate([LENGTHS, LONG_LENGTHS])
+BASE, LONG_BASE = 0.30, 0.42  # the config's plate length (static column count) of each set, m
+STRETCH_CHECK = {"heights": (0.25, 0.275), "length": 0.36}  # from the LONG_BASE build
 SEEDS = (1, 2)
 SPECS = ("cyclepeak:P1", "cyclepeak:P2", "combined:P1+P2")
 OPT_SPEC = "combined:P1+P2"
@@ -54,46 +79,69 @@ LEVEL = {0.03: {"solver.dt": 1.5e-3, "baffles.0.thickness": 0.015}, 0.02: {"solv
 OUT = _common.RESULTS / "design_2d"
 
 
-def scene(l0: float):
+def scene(l0: float, base: float = BASE):
+    """The member scene at spacing l0 (m) with a config plate of ``base`` m (its column count)."""
     from mpsjax import config
 
-    over = {"l0": l0, **LEVEL[l0], "solver.precision": "float32", "solver.cg_tol": 1e-6, "run.progress": False}
+    over = {"l0": l0, **LEVEL[l0], "solver.precision": "float32", "solver.cg_tol": 1e-6, "run.progress": False,
+            "baffles.0.length": base}
     return config.load(str(_common.CONFIGS / "study_case2.toml"), over)
 
 
 def cmd_grid(a) -> None:
-    from mpsjax import objectives, optimize, problem
+    from mpsjax import objectives, problem
 
-    cfg = scene(a.l0)
+    base = LONG_BASE if a.long else BASE
+    cfg = scene(a.l0, base)
     objs = [objectives.parse(cfg, s) for s in SPECS]
-    prob = None
+    state = {"prob": None}
     os.makedirs(a.work, exist_ok=True)
-    rows_out = []
     OUT.mkdir(parents=True, exist_ok=True)
-    committed = committed_rows(OUT / f"grid_l0_{a.l0:g}.csv")
-    for L in LENGTHS:
-        cache = os.path.join(a.work, f"grid_l0_{a.l0:g}_L{L:g}.json")
+    gpath = OUT / f"grid_l0_{a.l0:g}.csv"
+    committed = committed_rows(gpath)
+    rows_out = [r for r in committed if not any(abs(r["length"] - L) < 1e-9 for L in (LONG_LENGTHS if a.long else LENGTHS))]
+
+    def chunk_of(tag, rows):
+        """Members rows (M, 3) of (height, length, seed) from the ``base`` build, cached as ``tag``."""
+        cache = os.path.join(a.work, f"grid_l0_{a.l0:g}_{tag}.json")
         if os.path.exists(cache):
-            rows_out += json.load(open(cache))
-            continue
+            return json.load(open(cache))
+        state["prob"] = state["prob"] or problem.build(cfg)
+        return run_chunk(state, KEYS, objs, rows, base, cache, a.progress)
+
+    for L in (LONG_LENGTHS if a.long else LENGTHS):
         done = [r for r in committed if abs(r["length"] - L) < 1e-9]
         if len(done) == len(HEIGHTS) * len(SEEDS):  # finished in an earlier checkout: the committed CSV's rows
             rows_out += done
             continue
-        if a.cached_only:
+        if a.cached_only and not os.path.exists(os.path.join(a.work, f"grid_l0_{a.l0:g}_L{L:g}.json")):
             continue
-        prob = prob or problem.build(cfg)
-        rows = np.array([[h, L, s] for h in HEIGHTS for s in SEEDS])
-        t0 = time.perf_counter()
-        J, status, prob = optimize.evaluate_members(prob, KEYS, objs, rows, progress=a.progress)
-        wall = time.perf_counter() - t0
-        chunk = [{"height": float(r[0]), "length": float(r[1]), "seed": int(r[2]), "status": str(st),
-                  **{sp: float(j) for sp, j in zip(SPECS, Jr)}, "chunk_wall_s": wall} for r, Jr, st in zip(rows, J, status)]
-        json.dump(chunk, open(cache, "w"))
+        chunk = chunk_of(f"L{L:g}", np.array([[h, L, s] for h in HEIGHTS for s in SEEDS]))
         rows_out += chunk
-        print(f"grid: length {L:g}: {len(chunk)} members in {wall:.0f} s", flush=True)
-        _common.write_csv(rows_out, OUT / f"grid_l0_{a.l0:g}.csv")  # each length as it finishes: commit it
-    _common.write_csv(rows_out, OUT / f"grid_l0_{a.l0:g}.csv")
+        print(f"grid: length {L:g}: {len(chunk)} members in {chunk[0]['chunk_wall_s']:.0f} s", flush=True)
+        _common.write_csv(rows_out, gpath)  # each length as it finishes: commit it
+    _common.write_csv(rows_out, gpath)
+    if a.long and not a.cached_only:
+        spath = OUT / f"stretch_check_l0_{a.l0:g}.csv"
+        if not spath.exists():
+            rows = np.array([[h, STRETCH_CHECK["length"], s] for h in STRETCH_CHECK["heights"] for s in SEEDS])
+            chunk = chunk_of("stretch_check", rows)
+            _common.write_csv(chunk, spath)
+            print(f"stretch check: {len(chunk)} members in {chunk[0]['chunk_wall_s']:.0f} s", flush=True)
+
+
+def run_chunk(state, keys, objs, rows, base, cache, progress) -> list[dict]:
+    """Run members ``rows`` (M, 3) in one batched call, cache them as JSON, return their rows."""
+    from mpsjax import optimize
+
+    t0 = time.perf_counter()
+    J, status, state["prob"] = optimize.evaluate_members(state["prob"], keys, objs, rows, progress=progress)
+    wall = time.perf_counter() - t0
+    chunk = [{"height": float(r[0]), "length": float(r[1]), "seed": int(r[2]), "status": str(st),
+              **{sp: float(j) for sp, j in zip(SPECS, Jr)}, "chunk_wall_s": wall, "plate_base_m": base}
+             for r, Jr, st in zip(rows, J, status)]
+    json.dump(chunk, open(cache, "w"))
+    return chunk
 
 
 def committed_rows(path) -> list[dict]:
@@ -101,7 +149,8 @@ def committed_rows(path) -> list[dict]:
     if not os.path.exists(path):
         return []
     num = ("height", "length", "chunk_wall_s", *SPECS)
-    return [{**r, **{k: float(r[k]) for k in num if k in r}, "seed": int(r["seed"])} for r in _common.read_rows(path)]
+    return [{**r, **{k: float(r[k]) for k in num if k in r}, "seed": int(r["seed"]),
+             "plate_base_m": float(r.get("plate_base_m") or BASE)} for r in _common.read_rows(path)]
 
 
 def cmd_optimize(a) -> None:
@@ -115,14 +164,141 @@ def cmd_optimize(a) -> None:
         json.dump(res, fh, indent=1, default=float)
 
 
-def grid_answer(rows, spec):
+SUR_INIT, SUR_Q, SUR_STOP, SUR_REPLAYS = 5, 2, 0.05, 10
+
+
+def cells_of(rows, lengths):
+    """The grid's cells over HEIGHTS x lengths: (C, 2) (height, length) rows and, per cell, its
+    members' rows (a list of dicts; C lists)."""
+    cells = np.array([[h, L] for h in HEIGHTS for L in lengths])
+    members = [[r for r in rows if abs(r["height"] - h) < 1e-9 and abs(r["length"] - L) < 1e-9] for h, L in cells]
+    return cells, members
+
+
+def latin_cells(nh: int, nl: int, n: int, seed: int) -> list[int]:
+    """n cell indices (row-major over nh x nl) of a Latin hypercube on the indices: each of n evenly
+    spread height and length indices once, paired by a seeded shuffle."""
+    rng = np.random.default_rng(seed)
+    hi = np.round(np.linspace(0, nh - 1, n)).astype(int)
+    li = rng.permutation(np.round(np.linspace(0, nl - 1, n)).astype(int))
+    return [int(i * nl + j) for i, j in zip(rng.permutation(hi), li)]
+
+
+def surrogate_search(cells, members, spec, bounds, nl: int, seed: int, truth) -> dict:
+    """One replay of the surrogate search (the docstring's rules) over ``cells`` (C, 2) whose
+    ``members`` (C lists of rows) are read instead of run.  truth: the grid's answer
+    (:func:`grid_answer` over the same cells).  Returns the trace (one dict per round) and the
+    member-runs at which it first ran a not-ruled-out cell and at its stop."""
+    from mpsjax import search, surrogate
+
+    C = len(cells)
+    run = np.zeros(C, bool)
+    run[latin_cells(len(HEIGHTS), nl, SUR_INIT, seed)] = True
+    keep = truth["keep"].ravel()
+    trace, first_keep = [], None
+    while True:
+        ms = [r for c in np.flatnonzero(run) for r in members[c] if r["status"] == "ok"]
+        n_members = sum(len(members[c]) for c in np.flatnonzero(run))
+        if first_keep is None and keep[run].any():
+            first_keep = n_members
+        cell_id = {tuple(np.round(c, 9)): i for i, c in enumerate(cells)}
+        t = search.level_table([{**r, "value": cell_id[(round(r["height"], 9), round(r["length"], 9))]} for r in ms], spec)
+        s = surrogate.fit([[r["height"], r["length"]] for r in ms], 0.02, [r[spec] for r in ms], t["pooled_std"] ** 2, bounds, pad=16)
+        mu, _ = surrogate.predict(s, cells, 0.02)
+        p_min = surrogate.minimiser_probability(s, cells, 0.02, seed=seed)
+        best = int(np.flatnonzero(run)[np.argmin(mu[run])])
+        bi, bj = divmod(best, nl)
+        nbrs = [ii * nl + jj for ii, jj in ((bi - 1, bj), (bi + 1, bj), (bi, bj - 1), (bi, bj + 1))
+                if 0 <= ii < len(HEIGHTS) and 0 <= jj < nl]
+        missing = [c for c in nbrs if not run[c]]
+        p_unrun = float(p_min[~run].sum())
+        stop = (p_unrun < SUR_STOP and not missing) or run.all()
+        trace.append({"members": n_members, "cells_run": int(run.sum()), "best": cells[best].tolist(),
+                      "best_mean": float(mu[best]), "best_not_ruled_out": bool(keep[best]),
+                      "best_is_grid_best": best == int(np.ravel_multi_index(truth["best"], truth["keep"].shape)),
+                      "p_minimiser_not_run": p_unrun, "missing_neighbours": len(missing), "stop": bool(stop)})
+        if stop:
+            break
+        nxt = missing[:SUR_Q]
+        if len(nxt) < SUR_Q:
+            ex = run.copy()
+            ex[nxt] = True
+            nxt += surrogate.thompson_batch(s, cells, 0.02, SUR_Q - len(nxt), exclude=ex, seed=seed + 1000 * len(trace))
+        if not nxt:  # no votes left for a cell not run: run the most probable one
+            nxt = [int(np.flatnonzero(~run)[np.argmax(p_min[~run])])]
+        run[nxt] = True
+    settled = next((tr["members"] for i, tr in enumerate(trace) if all(t2["best_not_ruled_out"] for t2 in trace[i:])), None)
+    return {"seed": seed, "trace": trace, "first_not_ruled_out_members": first_keep, "settled_members": settled,
+            "stop_members": trace[-1]["members"], "final_best": trace[-1]["best"],
+            "final_not_ruled_out": trace[-1]["best_not_ruled_out"], "final_is_grid_best": trace[-1]["best_is_grid_best"]}
+
+
+def cmd_surrogate(a) -> None:
+    _common.setup(x64=False)
+    rows = committed_rows(OUT / f"grid_l0_{a.l0:g}.csv")
+    path = OUT / f"surrogate_l0_{a.l0:g}.json"
+    rules = {"init_cells": SUR_INIT, "cells_per_round": SUR_Q, "stop_p_unrun": SUR_STOP, "replays": SUR_REPLAYS}
+    out = json.load(open(path)) if path.exists() else {"rules": rules, "grids": {}}
+    if out["rules"] != rules:
+        raise SystemExit(f"surrogate: {path} was made under other rules {out['rules']}; move it away to re-run")
+    for name, lengths in (("0.24-0.36", LENGTHS), ("0.24-0.45", ALL_LENGTHS)):
+        if a.grid and name != a.grid:
+            continue
+        if not all(any(abs(r["length"] - L) < 1e-9 for r in rows) for L in lengths):
+            print(f"surrogate: grid {name} m not complete; skipped", flush=True)
+            continue
+        cells, members = cells_of(rows, lengths)
+        sub = [r for r in rows if any(abs(r["length"] - L) < 1e-9 for L in lengths)]
+        bounds = [(float(HEIGHTS[0]), float(HEIGHTS[-1])), (float(lengths[0]), float(lengths[-1]))]
+        per = {}
+        for spec in SPECS:
+            truth = grid_answer(sub, spec, lengths)
+            reps = []
+            for seed in range(SUR_REPLAYS):
+                t0 = time.perf_counter()
+                reps.append(surrogate_search(cells, members, spec, bounds, len(lengths), seed, truth))
+                print(f"surrogate {name} {spec} replay {seed}: first not-ruled-out {reps[-1]['first_not_ruled_out_members']}, "
+                      f"settled {reps[-1]['settled_members']}, stop {reps[-1]['stop_members']} member-runs, final best "
+                      f"{reps[-1]['final_best']} ({'grid best' if reps[-1]['final_is_grid_best'] else 'not ruled out' if reps[-1]['final_not_ruled_out'] else 'RULED OUT'}), "
+                      f"{time.perf_counter() - t0:.0f} s", flush=True)
+            per[spec] = {"grid_member_runs": len(sub), "grid_best": [float(HEIGHTS[truth["best"][0]]), float(lengths[truth["best"][1]])],
+                         "grid_not_ruled_out": int(truth["keep"].sum()), "replays": reps}
+        out["grids"][name] = per
+        with open(path, "w") as fh:
+            json.dump(out, fh, indent=1)
+
+
+def cmd_replay_check(a) -> None:
+    """Two of the grid's members re-run as a batch of two (one per device, where the grid ran five
+    per device): equal to the digit, replaying the grid's members is running them."""
+    from mpsjax import objectives, problem
+
+    cfg = scene(a.l0)
+    objs = [objectives.parse(cfg, s) for s in SPECS]
+    rows = committed_rows(OUT / f"grid_l0_{a.l0:g}.csv")
+    pick = [(0.25, 0.36, 1), (0.275, 0.24, 2)]
+    state = {"prob": problem.build(cfg)}
+    os.makedirs(a.work, exist_ok=True)
+    chunk = run_chunk(state, KEYS, objs, np.array(pick, float), BASE, os.path.join(a.work, "replay_check.json"), a.progress)
+    out = []
+    for c in chunk:
+        g = next(r for r in rows if abs(r["height"] - c["height"]) < 1e-9 and abs(r["length"] - c["length"]) < 1e-9 and r["seed"] == c["seed"])
+        out.append({"height": c["height"], "length": c["length"], "seed": c["seed"],
+                    **{f"{sp} rerun": c[sp] for sp in SPECS}, **{f"{sp} grid": g[sp] for sp in SPECS},
+                    "largest relative difference": max(abs(c[sp] - g[sp]) / abs(g[sp]) for sp in SPECS)})
+    _common.write_csv(out, OUT / f"replay_check_l0_{a.l0:g}.csv")
+    print(_common.markdown_table(out), flush=True)
+
+
+def grid_answer(rows, spec, lengths=LENGTHS):
     """The grid's answer for one objective, by mpsjax.search's rules with each (height, length)
     cell as one value: cell means (H, L), counts, pooled std and dof, the best cell, its 95 %
     half-width, and the cells not ruled out (search.contenders; a bool (H, L) array)."""
     from mpsjax import search
 
-    H, L = len(HEIGHTS), len(LENGTHS)
-    cell = lambda r: int(np.argmin(np.abs(HEIGHTS - r["height"]))) * L + int(np.argmin(np.abs(LENGTHS - r["length"])))  # noqa: E731
+    rows = [r for r in rows if np.min(np.abs(np.asarray(lengths) - r["length"])) < 1e-9]  # this grid's lengths only
+    H, L = len(HEIGHTS), len(lengths)
+    cell = lambda r: int(np.argmin(np.abs(HEIGHTS - r["height"]))) * L + int(np.argmin(np.abs(lengths - r["length"])))  # noqa: E731
     t = search.level_table([{**r, "value": cell(r)} for r in rows], spec)
     idx = t["values"].astype(int)
     half_run = search.t975(t["dof"]) * t["se"]
@@ -139,6 +315,90 @@ def cell_of(x) -> tuple[int, int]:
     return int(np.argmin(np.abs(HEIGHTS - x[0]))), int(np.argmin(np.abs(LENGTHS - x[1])))
 
 
+def grid_section(rows, lengths, title: str):
+    """Markdown lines (one table per objective) and the answers {spec: grid_answer} of one grid."""
+    lines, answers = [], {}
+    for spec in SPECS:
+        g = grid_answer(rows, spec, lengths)
+        answers[spec] = g
+        i, j = g["best"]
+        cell = lambda ii, jj: ("not run" if not np.isfinite(g["means"][ii, jj]) else  # noqa: E731
+                               f"{g['means'][ii, jj]:.0f}" + (" *" if g["keep"][ii, jj] else ""))
+        table = [{"height, m": f"{h:.3f}", **{f"L = {L:.2f}": cell(ii, jj) for jj, L in enumerate(lengths)}}
+                 for ii, h in enumerate(HEIGHTS)]
+        lines += [f"## {spec}{title}", "",
+                  f"Best cell: height {HEIGHTS[i]:.3f} m, length {lengths[j]:.2f} m, {g['means'][i, j]:.0f} +- {g['half'][i, j]:.0f} Pa "
+                  f"(95 %, {int(g['counts'][i, j])} seeds; pooled std {g['std']:.0f} Pa on {g['dof']} dof). Cells not ruled out "
+                  f"(marked *): {int(g['keep'].sum())} of the {int(np.isfinite(g['means']).sum())} run.", "", _common.markdown_table(table), ""]
+    return lines, answers
+
+
+def stretch_section(l0: float, rows) -> list[str]:
+    """The stretch check: the 0.36 m plate from the LONG_BASE build against the grid's cells."""
+    path = OUT / f"stretch_check_l0_{l0:g}.csv"
+    if not path.exists():
+        return []
+    chk = committed_rows(path)
+    out = []
+    for h in STRETCH_CHECK["heights"]:
+        same = lambda r: abs(r["height"] - h) < 1e-9 and abs(r["length"] - STRETCH_CHECK["length"]) < 1e-9  # noqa: E731
+        a_, b_ = [r for r in rows if same(r) and r["plate_base_m"] == BASE], [r for r in chk if same(r)]
+        row = {"height, m": f"{h:.3f}"}
+        for sp in SPECS:
+            ma, mb = np.mean([r[sp] for r in a_]), np.mean([r[sp] for r in b_])
+            row[f"{sp}: {BASE:g} m build"] = f"{ma:.0f}"
+            row[f"{sp}: {LONG_BASE:g} m build"] = f"{mb:.0f}"
+            row[f"{sp}: difference"] = f"{mb - ma:+.0f} Pa ({(mb - ma) / ma * 100:+.1f} %)"
+        out.append(row)
+    stds = {sp: grid_answer(rows, sp)["std"] for sp in SPECS}
+    return ["# The stretch check", "",
+            f"The {STRETCH_CHECK['length']:g} m plate built two ways at l0 = {l0:g}: {round(BASE / l0)} columns of a {BASE:g} m "
+            f"config plate stretched {STRETCH_CHECK['length'] / BASE * 100 - 100:+.0f} % (the grid's cells) and {round(LONG_BASE / l0)} "
+            f"columns of a {LONG_BASE:g} m plate shrunk {STRETCH_CHECK['length'] / LONG_BASE * 100 - 100:+.0f} %, seeds 1 and 2 each "
+            f"(means of two). A difference of two-seed means has a standard deviation of one pooled std ("
+            + ", ".join(f"{sp} {v:.0f} Pa" for sp, v in stds.items()) + ").", "", _common.markdown_table(out), ""]
+
+
+def replay_section(l0: float) -> list[str]:
+    path = OUT / f"replay_check_l0_{l0:g}.csv"
+    if not path.exists():
+        return []
+    rows = _common.read_rows(path)
+    worst = max(float(r["largest relative difference"]) for r in rows)
+    return ["# Replay check", "", f"Two grid members re-run as a batch of two (`python experiments/design_2d.py replay_check --l0 {l0:g}`): "
+            f"largest relative difference from the grid's values {worst:.1e} over the three objectives"
+            + (" - the replayed search reads exactly what running it would give." if worst == 0 else "."), "",
+            _common.markdown_table(rows), ""]
+
+
+def surrogate_section(l0: float) -> list[str]:
+    path = OUT / f"surrogate_l0_{l0:g}.json"
+    if not path.exists():
+        return []
+    res = json.load(open(path))
+    out = []
+    for name, per in res["grids"].items():
+        for spec, v in per.items():
+            reps = v["replays"]
+            q = lambda k: np.array([np.nan if r[k] is None else r[k] for r in reps], float)  # noqa: E731
+            fmt = lambda x: f"{np.nanmedian(x):.0f} [{np.nanmin(x):.0f}-{np.nanmax(x):.0f}]" + (  # noqa: E731
+                f", {int(np.isnan(x).sum())} never" if np.isnan(x).any() else "")
+            out.append({"grid, m": name, "objective": spec, "grid member-runs": v["grid_member_runs"],
+                        "grid best (h, L), m": f"({v['grid_best'][0]:.3f}, {v['grid_best'][1]:.2f})",
+                        "cells not ruled out": v["grid_not_ruled_out"],
+                        "first runs a not-ruled-out cell": fmt(q("first_not_ruled_out_members")),
+                        "declared best not ruled out from then on": fmt(q("settled_members")),
+                        "stops": fmt(q("stop_members")),
+                        "stops on the grid best": f"{sum(r['final_is_grid_best'] for r in reps)}/{len(reps)}",
+                        "stops not ruled out": f"{sum(r['final_not_ruled_out'] for r in reps)}/{len(reps)}"})
+    r = res["rules"]
+    return ["# The surrogate search, replayed over the grid's cells", "",
+            f"`python experiments/design_2d.py surrogate --l0 {l0:g}`: {r['replays']} replays from Latin-hypercube starts of "
+            f"{r['init_cells']} cells, {r['cells_per_round']} cells a round, stop when P(minimiser among cells not run) < "
+            f"{r['stop_p_unrun']:g} with the declared best's neighbours run (the script's docstring). Member-runs, median "
+            "[range] over the replays; a cell costs 2.", "", _common.markdown_table(out), ""]
+
+
 def cmd_analyse(a) -> int:
     import matplotlib
 
@@ -148,24 +408,23 @@ def cmd_analyse(a) -> int:
     gpath, opath = OUT / f"grid_l0_{a.l0:g}.csv", OUT / f"optimize_l0_{a.l0:g}.json"
     if not gpath.exists():
         raise SystemExit(f"analyse: no {gpath} (run the grid first)")
-    rows = committed_rows(gpath)
+    rows_all = committed_rows(gpath)
+    rows = [r for r in rows_all if np.min(np.abs(LENGTHS - r["length"])) < 1e-9]
     lines = [f"# Two design parameters: baffle height and length (written by `python experiments/design_2d.py analyse --l0 {a.l0:g}`)",
              "", f"Case 2 (the study form, 10 s, float32) at l0 = {a.l0:g}: the grid, {len(HEIGHTS)} heights x "
              f"{len(LENGTHS)} lengths x {len(SEEDS)} seeds ({len(rows)} member-runs, {sum(r['status'] != 'ok' for r in rows)} not ok), "
              "and the random-direction optimiser (the script's docstring has the choices, made before running).", ""]
-    answers = {}
-    for spec in SPECS:
-        g = grid_answer(rows, spec)
-        answers[spec] = g
-        i, j = g["best"]
-        cell = lambda ii, jj: ("not run" if not np.isfinite(g["means"][ii, jj]) else  # noqa: E731
-                               f"{g['means'][ii, jj]:.0f}" + (" *" if g["keep"][ii, jj] else ""))
-        table = [{"height, m": f"{h:.3f}", **{f"L = {L:.2f}": cell(ii, jj) for jj, L in enumerate(LENGTHS)}}
-                 for ii, h in enumerate(HEIGHTS)]
-        lines += [f"## {spec}", "",
-                  f"Best cell: height {HEIGHTS[i]:.3f} m, length {LENGTHS[j]:.2f} m, {g['means'][i, j]:.0f} +- {g['half'][i, j]:.0f} Pa "
-                  f"(95 %, {int(g['counts'][i, j])} seeds; pooled std {g['std']:.0f} Pa on {g['dof']} dof). Cells not ruled out "
-                  f"(marked *): {int(g['keep'].sum())} of the {int(np.isfinite(g['means']).sum())} run.", "", _common.markdown_table(table), ""]
+    text, answers = grid_section(rows, LENGTHS, "")
+    lines += text
+    long_done = all(any(abs(r["length"] - L) < 1e-9 for r in rows_all) for L in LONG_LENGTHS)
+    if long_done:
+        text, answers_long = grid_section(rows_all, ALL_LENGTHS, " (lengths to 0.45 m)")
+        n_long = sum(np.min(np.abs(LONG_LENGTHS - r["length"])) < 1e-9 for r in rows_all)
+        lines += ["# Longer plates: lengths 0.24-0.45 m", "",
+                  f"The 0.39-0.45 m columns ({n_long} member-runs) come from a {LONG_BASE:g} m config plate "
+                  f"({round(LONG_BASE / a.l0)} columns), the others from {BASE:g} m ({round(BASE / a.l0)} columns); "
+                  "the stretch check below says how much the build changes a cell.", ""] + text
+    lines += stretch_section(a.l0, rows_all) + replay_section(a.l0) + surrogate_section(a.l0)
     if opath.exists():
         res = json.load(open(opath))
         g = answers[OPT_SPEC]
@@ -214,14 +473,18 @@ def cmd_analyse(a) -> int:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("step", choices=["grid", "optimize", "analyse"])
+    ap.add_argument("step", choices=["grid", "optimize", "surrogate", "replay_check", "analyse"])
     ap.add_argument("--l0", type=float, default=0.03, choices=sorted(LEVEL), help="particle spacing, m (default %(default)s)")
     ap.add_argument("--progress", action="store_true", help="progress bars on stderr")
     ap.add_argument("--cached-only", action="store_true", help="grid: write the CSV from the lengths already run, run none")
+    ap.add_argument("--grid", choices=["0.24-0.36", "0.24-0.45"], help="surrogate: replay over this grid only (m of length)")
+    ap.add_argument("--long", action="store_true", help="grid: the long plates (0.39-0.45 m) and the stretch check")
     _common.add_common_args(ap, work=_common.ROOT / "runs" / "design_2d")
     a = ap.parse_args(argv)
     if a.step == "analyse":
         return cmd_analyse(a)
+    if a.step == "surrogate":
+        return cmd_surrogate(a) or 0
     if a.step == "grid" and a.cached_only:
         return cmd_grid(a) or 0
     import jax
@@ -233,7 +496,7 @@ def main(argv=None) -> int:
     except RuntimeError:
         pass
     _common.setup(x64=False)
-    cmd_grid(a) if a.step == "grid" else cmd_optimize(a)
+    {"grid": cmd_grid, "optimize": cmd_optimize, "replay_check": cmd_replay_check}[a.step](a)
     return 0
 
 

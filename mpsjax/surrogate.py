@@ -23,10 +23,16 @@ in float32 on standardised data, with the measured noise on the diagonal (noise 
 
 ``fit(values, l0s, y, noise_var, bounds)`` -> :class:`Surrogate`; ``predict(s, values, l0)`` ->
 the latent mean and standard deviation (the noise-free objective: what more seeds would average
-to); ``sample_argmin(s, grid, l0, n)`` -> draws of the minimiser over a grid.
+to); ``sample_argmin(s, grid, l0, n)`` -> draws of the minimiser over a grid;
+``thompson_batch(s, candidates, l0, q, exclude)`` -> the next q candidates to run.
+
+Several design parameters (K of them: e.g. a baffle's height and length) take values (N, K) and
+bounds [(lo, hi)] * K: u becomes the K unit coordinates, with one length scale each (an ARD
+squared exponential), and grids are (M, K) rows.  One parameter keeps the (N,) / (lo, hi) forms.
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -58,12 +64,22 @@ class Surrogate(NamedTuple):
     y_std: float
 
 
+def design_bounds(bounds) -> np.ndarray:
+    """(K, 2) bounds of K design parameters from (lo, hi) (K = 1) or [(lo, hi)] * K."""
+    b = np.asarray(bounds, float).reshape(-1, 2)
+    if np.any(b[:, 1] <= b[:, 0]):
+        raise ValueError(f"each design bound needs lo < hi, got {b.tolist()}")
+    return b
+
+
 def inputs(values, l0s, bounds, l0_ref: float) -> np.ndarray:
-    """(N, 2) GP inputs of design values (N,) at spacings l0s (N,) (m): (u, v) of the docstring."""
-    lo, hi = bounds
-    values = np.asarray(values, float)
-    l0s = np.broadcast_to(np.asarray(l0s, float), values.shape)
-    return np.stack([(values - lo) / (hi - lo), np.log(l0_ref / l0s)], axis=1).astype(np.float32)
+    """(N, K + 1) GP inputs of design values (N,) or (N, K) at spacings l0s (N,) (m): the K unit
+    coordinates u and v of the docstring."""
+    b = design_bounds(bounds)
+    values = np.asarray(values, float).reshape(-1, len(b))
+    l0s = np.broadcast_to(np.asarray(l0s, float), values.shape[:1])
+    u = (values - b[:, 0]) / (b[:, 1] - b[:, 0])
+    return np.concatenate([u, np.log(l0_ref / l0s)[:, None]], axis=1).astype(np.float32)
 
 
 def _squash(z, lohi):
@@ -84,25 +100,65 @@ def _gp(h: dict, X, noise):
     import jax.numpy as jnp
     import tinygp
 
-    k_u = tinygp.transforms.Subspace(0, tinygp.kernels.ExpSquared(scale=h["lu"]))
-    k_v = tinygp.transforms.Subspace(1, tinygp.kernels.ExpSquared(scale=h["lv"]))
-    mean = lambda x: h["c0"] + h["c1"] * x[1]  # noqa: E731
+    K = X.shape[1] - 1
+    if K == 1:
+        k_u = tinygp.transforms.Subspace(0, tinygp.kernels.ExpSquared(scale=jnp.reshape(h["lu"], ())))
+    else:  # ARD: the first K coordinates, each over its own length scale (a (K, K + 1) projection)
+        proj = jnp.concatenate([jnp.diag(1.0 / jnp.asarray(h["lu"])), jnp.zeros((K, 1), jnp.float32)], axis=1)
+        k_u = tinygp.transforms.Linear(proj, tinygp.kernels.ExpSquared())
+    k_v = tinygp.transforms.Subspace(K, tinygp.kernels.ExpSquared(scale=h["lv"]))
+    mean = lambda x: h["c0"] + h["c1"] * x[K]  # noqa: E731
     kernel = h["amp"] ** 2 * k_u * k_v + h["off"] ** 2 * k_v
     return tinygp.GaussianProcess(kernel, jnp.asarray(X), diag=jnp.asarray(noise), mean=mean)
 
 
-def fit(values, l0s, y, noise_var, bounds, *, l0_ref: float | None = None, steps: int = FIT_STEPS) -> Surrogate:
-    """Fit the surrogate to members: design values (N,), their l0 (N,) m, objective values y (N,)
-    (e.g. Pa), each member's noise variance (N,) (y's unit squared: its level's pooled variance
-    over seeds), within bounds (lo, hi).  l0_ref defaults to the largest l0 (the coarsest level).
-    Needs N >= 3 finite values (ValueError otherwise)."""
+PAD_NOISE = 1.0e6  # standardised noise variance of fit(pad=...)'s inert members: their weight is 1e-6
+
+
+@functools.lru_cache(maxsize=None)
+def _fit_loop(steps: int):
+    """The jitted marginal-likelihood fit: (theta, X, ys, noise) -> (theta, nll) after ``steps``
+    Adam steps (one compilation per input shape, shared by every fit)."""
     import jax
     import jax.numpy as jnp
     import optax
 
-    values, l0s, y = (np.asarray(a, float) for a in (values, l0s, y))
+    opt = optax.adam(0.05)
+
+    def loss(theta, X, ys, noise):
+        return -_gp(_hyper(theta), X, noise).log_probability(ys)
+
+    @jax.jit
+    def run(theta, X, ys, noise):
+        def body(carry, _):
+            th, st = carry
+            g = jax.grad(loss)(th, X, ys, noise)
+            upd, st = opt.update(g, st, th)
+            return (optax.apply_updates(th, upd), st), None
+
+        (th, _), _ = jax.lax.scan(body, (theta, opt.init(theta)), None, length=steps)
+        return th, loss(th, X, ys, noise)
+
+    return run
+
+
+def fit(values, l0s, y, noise_var, bounds, *, l0_ref: float | None = None, steps: int = FIT_STEPS,
+        pad: int | None = None) -> Surrogate:
+    """Fit the surrogate to members: design values (N,) (or (N, K) for K parameters), their l0 (N,)
+    m, objective values y (N,) (e.g. Pa), each member's noise variance (N,) (y's unit squared: its
+    level's pooled variance over seeds), within bounds (lo, hi) (or [(lo, hi)] * K).  l0_ref
+    defaults to the largest l0 (the coarsest level).  Needs N >= 3 finite values (ValueError
+    otherwise).  pad: fit with N padded to a multiple of pad by inert members (noise PAD_NOISE), so
+    that a search whose N grows by a few each round compiles once per multiple (the recorded
+    neg_log_likelihood then holds the pads' near-constant terms too)."""
+    import jax.numpy as jnp
+
+    K = len(design_bounds(bounds))
+    y = np.asarray(y, float)
+    values = np.asarray(values, float).reshape(len(y), K)
+    l0s = np.broadcast_to(np.asarray(l0s, float), y.shape)
     noise_var = np.broadcast_to(np.asarray(noise_var, float), y.shape)
-    ok = np.isfinite(y) & np.isfinite(noise_var)
+    ok = np.isfinite(y) & np.isfinite(noise_var) & np.all(np.isfinite(values), axis=1)
     if ok.sum() < 3:
         raise ValueError(f"the surrogate needs at least 3 finite members, got {int(ok.sum())}")
     values, l0s, y, noise_var = values[ok], l0s[ok], y[ok], noise_var[ok]
@@ -112,70 +168,104 @@ def fit(values, l0s, y, noise_var, bounds, *, l0_ref: float | None = None, steps
     ys = ((y - y_mean) / y_std).astype(np.float32)
     noise = np.maximum(noise_var / y_std ** 2, 1e-4).astype(np.float32)
 
-    def loss(theta):
-        return -_gp(_hyper(theta), X, noise).log_probability(jnp.asarray(ys))
-
-    opt = optax.adam(0.05)
-
-    @jax.jit
-    def run(theta):
-        def body(carry, _):
-            th, st = carry
-            g = jax.grad(loss)(th)
-            upd, st = opt.update(g, st, th)
-            return (optax.apply_updates(th, upd), st), None
-
-        (th, _), _ = jax.lax.scan(body, (theta, opt.init(theta)), None, length=steps)
-        return th, loss(th)
+    run = _fit_loop(steps)
+    Xf, ysf, noisef = X, ys, noise
+    if pad:  # inert members (zero target, a huge noise) up to a multiple of pad: one compilation per size
+        n_pad = -len(ys) % int(pad)
+        Xf = np.concatenate([X, np.zeros((n_pad, X.shape[1]), np.float32)])
+        ysf = np.concatenate([ys, np.zeros(n_pad, np.float32)])
+        noisef = np.concatenate([noise, np.full(n_pad, PAD_NOISE, np.float32)])
 
     best = None
     for lu0 in (0.0, -0.6):  # two starts of the design length scale (long and short): the better one
-        theta = {"amp": jnp.float32(0.0), "off": jnp.float32(0.0), "lu": jnp.float32(lu0), "lv": jnp.float32(0.0),
+        theta = {"amp": jnp.float32(0.0), "off": jnp.float32(0.0), "lu": jnp.full((K,), lu0, jnp.float32), "lv": jnp.float32(0.0),
                  "c0": jnp.float32(0.0), "c1": jnp.float32(0.0)}
-        th, nll = run(theta)
+        th, nll = run(theta, jnp.asarray(Xf), jnp.asarray(ysf), jnp.asarray(noisef))
         if best is None or float(nll) < best[1]:
             best = (th, float(nll))
-    hyper = {k: float(v) for k, v in _hyper(best[0]).items()}
+    hyper = {k: (np.asarray(v, float).tolist() if np.ndim(v) else float(v)) for k, v in _hyper(best[0]).items()}
+    if K == 1:
+        hyper["lu"] = hyper["lu"][0]
     hyper["neg_log_likelihood"] = best[1]
-    return Surrogate(hyper, X, ys, noise, tuple(float(b) for b in bounds), l0_ref, y_mean, y_std)
+    b = design_bounds(bounds)
+    bounds_out = tuple(map(float, b[0])) if K == 1 else tuple(tuple(map(float, r)) for r in b)
+    return Surrogate(hyper, X, ys, noise, bounds_out, l0_ref, y_mean, y_std)
 
 
-def _conditioned(s: Surrogate, values, l0):
+SAMPLE_JITTER = 1e-4  # standardised variance added to the posterior's diagonal for draws (float32 Cholesky
+                      # of a smooth kernel over a dense 2-D grid; a standard deviation of 1 % of y's)
+
+
+def _conditioned(s: Surrogate, values, l0, jitter: float | None = None):
     import jax.numpy as jnp
 
-    h = {k: jnp.float32(s.hyper[k]) for k in ("amp", "off", "lu", "lv", "c0", "c1")}
+    h = {k: jnp.asarray(s.hyper[k], jnp.float32) for k in ("amp", "off", "lu", "lv", "c0", "c1")}
     Xt = inputs(values, l0, s.bounds, s.l0_ref)
-    return _gp(h, s.X, s.noise).condition(jnp.asarray(s.y), jnp.asarray(Xt)).gp
+    diag = None if jitter is None else jnp.full(len(Xt), jitter, jnp.float32)
+    return _gp(h, s.X, s.noise).condition(jnp.asarray(s.y), jnp.asarray(Xt), diag=diag).gp
 
 
 def predict(s: Surrogate, values, l0: float):
-    """Latent mean (M,) and standard deviation (M,) of the objective at design values (M,) and
-    spacing l0, in the objective's unit (the noise-free landscape: what the mean over many seeds
-    would be)."""
+    """Latent mean (M,) and standard deviation (M,) of the objective at design values (M,) (or
+    (M, K)) and spacing l0, in the objective's unit (the noise-free landscape: what the mean over
+    many seeds would be)."""
     gp = _conditioned(s, values, l0)
     mu = np.asarray(gp.loc, float) * s.y_std + s.y_mean
     sd = np.sqrt(np.maximum(np.asarray(gp.variance, float), 0.0)) * s.y_std
     return mu, sd
 
 
-def sample_argmin(s: Surrogate, grid, l0: float, n: int = 2000, seed: int = 0) -> np.ndarray:
-    """n draws of the minimiser over ``grid`` (M,) of the latent landscape at l0 (posterior
-    samples): (n,) design values.  Their spread is the uncertainty of 'the best value'."""
+def _draws(s: Surrogate, grid, l0: float, n: int, seed: int) -> np.ndarray:
+    """(n, M) posterior draws of the latent landscape (standardised) over grid (M,) or (M, K)."""
     import jax
 
     grid = np.asarray(grid, float)
-    draws = np.asarray(_conditioned(s, grid, l0).sample(jax.random.PRNGKey(seed), (n,)))
-    return grid[np.argmin(draws, axis=1)]
+    jitter = None if grid.ndim == 1 else SAMPLE_JITTER  # one parameter: as before (26-point grids draw fine)
+    d = np.array(_conditioned(s, grid, l0, jitter).sample(jax.random.PRNGKey(seed), (n,)))
+    if not np.all(np.isfinite(d)):
+        raise FloatingPointError("posterior draws are not finite (the grid's covariance is not positive definite in float32)")
+    return d
+
+
+def sample_argmin(s: Surrogate, grid, l0: float, n: int = 2000, seed: int = 0) -> np.ndarray:
+    """n draws of the minimiser over ``grid`` (M,) (or (M, K)) of the latent landscape at l0
+    (posterior samples): (n,) design values (or (n, K)).  Their spread is the uncertainty of 'the
+    best value'."""
+    grid = np.asarray(grid, float)
+    return grid[np.argmin(_draws(s, grid, l0, n, seed), axis=1)]
+
+
+def minimiser_probability(s: Surrogate, grid, l0: float, n: int = 2000, seed: int = 0) -> np.ndarray:
+    """(M,) posterior probability that each grid point (M,) or row (M, K) is the landscape's
+    minimiser at l0 (from n posterior draws)."""
+    idx = np.argmin(_draws(s, grid, l0, n, seed), axis=1)
+    return np.bincount(idx, minlength=len(np.asarray(grid))) / n
 
 
 def credible_minimisers(s: Surrogate, grid, l0: float, mass: float = 0.95, n: int = 2000, seed: int = 0):
-    """The smallest set of grid values (M,) that holds ``mass`` of the posterior probability of
-    being the minimiser at l0: (bool mask (M,), probability (M,)).  A shift common to a whole
-    level cancels here, where it would widen every value's own interval."""
-    grid = np.asarray(grid, float)
-    am = sample_argmin(s, grid, l0, n, seed)
-    prob = np.array([np.mean(np.isclose(am, g)) for g in grid])
+    """The smallest set of grid values (M,) (or rows (M, K)) that holds ``mass`` of the posterior
+    probability of being the minimiser at l0: (bool mask (M,), probability (M,)).  A shift common
+    to a whole level cancels here, where it would widen every value's own interval."""
+    prob = minimiser_probability(s, grid, l0, n, seed)
     order = np.argsort(-prob, kind="stable")
-    keep = np.zeros(len(grid), bool)
+    keep = np.zeros(len(prob), bool)
     keep[order[: int(np.searchsorted(np.cumsum(prob[order]), mass - 1e-12) + 1)]] = True
     return keep & (prob > 0), prob
+
+
+def thompson_batch(s: Surrogate, candidates, l0: float, q: int, exclude=None, n: int = 2000, seed: int = 0) -> list[int]:
+    """Indices of the next q candidates (M,) or (M, K) to run at l0, by batch Thompson sampling:
+    each of n posterior draws votes for its minimiser among the candidates not in ``exclude``
+    ((M,) bool: e.g. those already run), and the q with the most votes are taken (fewer if fewer
+    get a vote).  Where the minimiser is likely among the excluded ones, few votes are cast: see
+    :func:`minimiser_probability` for the stopping side."""
+    cand = np.asarray(candidates, float)
+    ex = np.zeros(len(cand), bool) if exclude is None else np.asarray(exclude, bool)
+    if ex.all():
+        return []
+    d = _draws(s, cand, l0, n, seed)
+    d[:, ex] = np.inf
+    votes = np.bincount(np.argmin(d, axis=1), minlength=len(cand)).astype(float)
+    votes[ex] = -1.0
+    order = np.argsort(-votes, kind="stable")
+    return [int(i) for i in order[:q] if votes[i] > 0]
