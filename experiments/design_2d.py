@@ -33,7 +33,8 @@ Chosen before running:
 - the surrogate search (mpsjax.surrogate over (height, length), one level; rules written after
   the l0 = 0.02 grid was seen, run once as written, not tuned): its candidates are the grid's cells
   (the same resolution), a cell costs its 2 seeds (2 member-runs, the grid's own members: a
-  replay, exact if `replay_check` finds the members reproduce in another batch); it starts from
+  replay; `replay_check` re-runs two of them from a fresh Problem, and experiments/batch_repro.py
+  says when a re-run is bitwise the same: with the same neighbour buffers at its start); it starts from
   5 cells of a Latin hypercube on the cell indices, then each round fits the GP to every member
   so far (noise: the pooled variance over seeds) and runs 2 cells: first any missing 4-neighbour
   of its declared best (the run cell of lowest posterior mean), then batch Thompson sampling
@@ -269,8 +270,11 @@ def cmd_surrogate(a) -> None:
 
 
 def cmd_replay_check(a) -> None:
-    """Two of the grid's members re-run as a batch of two (one per device, where the grid ran five
-    per device): equal to the digit, replaying the grid's members is running them."""
+    """Two of the grid's members re-run as a batch of two from a fresh Problem (one per device,
+    where the grid ran five per device, with the Problem of its earlier lengths): the member from
+    the grid's first length (a fresh Problem there too) should repeat bit for bit; the one from its
+    last may not (its buffers had grown: experiments/batch_repro.py), and then the difference is
+    one more draw of the member's realisation, to set against the pooled std."""
     from mpsjax import objectives, problem
 
     cfg = scene(a.l0)
@@ -367,7 +371,10 @@ def replay_section(l0: float) -> list[str]:
     worst = max(float(r["largest relative difference"]) for r in rows)
     return ["# Replay check", "", f"Two grid members re-run as a batch of two (`python experiments/design_2d.py replay_check --l0 {l0:g}`): "
             f"largest relative difference from the grid's values {worst:.1e} over the three objectives"
-            + (" - the replayed search reads exactly what running it would give." if worst == 0 else "."), "",
+            + (" - the replayed search reads exactly what running it would give." if worst == 0 else
+               ". A member repeats bit for bit only from the same neighbour buffers (experiments/batch_repro.py); the grid "
+               "reused its Problem from length to length, so a member of a later length is one draw of its realisation, "
+               "and a live search would read another draw of the same scatter."), "",
             _common.markdown_table(rows), ""]
 
 
@@ -465,6 +472,21 @@ def cmd_analyse(a) -> int:
         ax.set_title(f"Case 2 at l0 = {a.l0:g}: grid and optimiser paths")
         fig.tight_layout()
         fig.savefig(OUT / f"design_2d_l0_{a.l0:g}.png", dpi=110)
+    if long_done:  # the three objectives over the long grid, the not-ruled-out cells starred
+        fig, axs = plt.subplots(1, len(SPECS), figsize=(13, 3.8))
+        for ax, spec in zip(axs, SPECS):
+            g = answers_long[spec]
+            im = ax.pcolormesh(ALL_LENGTHS, HEIGHTS, g["means"], shading="nearest", cmap="viridis")
+            fig.colorbar(im, ax=ax, label="Pa (mean of 2 seeds)")
+            kk = np.argwhere(g["keep"])
+            ax.plot(ALL_LENGTHS[kk[:, 1]], HEIGHTS[kk[:, 0]], "w*", ms=8)
+            ax.axvline(0.5 * (LENGTHS[-1] + LONG_LENGTHS[0]), color="w", lw=0.8, ls="--")
+            ax.set_xlabel("baffle length, m")
+            ax.set_title(spec, fontsize=9)
+        axs[0].set_ylabel("baffle height, m")
+        fig.suptitle(f"Case 2 at l0 = {a.l0:g}: grid means (* not ruled out; dashed: {BASE:g} m | {LONG_BASE:g} m builds)", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(OUT / f"design_2d_long_l0_{a.l0:g}.png", dpi=110)
     text = "\n".join(lines) + "\n"
     (OUT / f"README_l0_{a.l0:g}.md").write_text(text)
     print(text)
