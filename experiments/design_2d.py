@@ -6,6 +6,7 @@ same answer (issue 26).
     python experiments/design_2d.py grid --long  # lengths 0.39-0.45 m (a 0.42 m plate), and the stretch check
     python experiments/design_2d.py optimize   # mpsjax.optimize.optimize_directions from 2 starts
     python experiments/design_2d.py surrogate  # the GP surrogate search over the grid's cells, replayed
+    python experiments/design_2d.py surrogate_live  # the same search run, with seeds 3 and 4
     python experiments/design_2d.py replay_check  # two grid members re-run in another batch: replay is exact?
     python experiments/design_2d.py analyse    # tables and figure from the two
 
@@ -41,7 +42,8 @@ Chosen before running:
   over the cells not run.  It stops when the posterior probability that the minimiser is a cell
   not run is below 5 % and the declared best's neighbours are run.  Replayed from 10 initial
   designs (Latin-hypercube seeds 0-9), on combined:P1+P2 (the optimiser's objective) and on
-  each probe, over the 0.24-0.36 m grid (the optimiser's bounds) and over 0.24-0.45 m.
+  each probe, over the 0.24-0.36 m grid (the optimiser's bounds) and over 0.24-0.45 m;
+  `surrogate_live` runs it once on combined:P1+P2 over 0.24-0.45 m with seeds 3 and 4.
 
 The grid's answer per objective: the best cell's mean with a 95 % interval (Student's t on the
 pooled std over seeds) and the cells not ruled out (interval's lower end at or below the best's
@@ -185,16 +187,20 @@ def latin_cells(nh: int, nl: int, n: int, seed: int) -> list[int]:
     return [int(i * nl + j) for i, j in zip(rng.permutation(hi), li)]
 
 
-def surrogate_search(cells, members, spec, bounds, nl: int, seed: int, truth) -> dict:
+def surrogate_search(cells, members, spec, bounds, nl: int, seed: int, truth, evaluate=None) -> dict:
     """One replay of the surrogate search (the docstring's rules) over ``cells`` (C, 2) whose
     ``members`` (C lists of rows) are read instead of run.  truth: the grid's answer
-    (:func:`grid_answer` over the same cells).  Returns the trace (one dict per round) and the
-    member-runs at which it first ran a not-ruled-out cell and at its stop."""
+    (:func:`grid_answer` over the same cells).  evaluate(cell indices): run those cells and fill
+    their ``members`` entries (a live search; None: a replay).  Returns the trace (one dict per
+    round) and the member-runs at which it first ran a not-ruled-out cell and at its stop."""
     from mpsjax import search, surrogate
 
     C = len(cells)
     run = np.zeros(C, bool)
-    run[latin_cells(len(HEIGHTS), nl, SUR_INIT, seed)] = True
+    first = latin_cells(len(HEIGHTS), nl, SUR_INIT, seed)
+    if evaluate is not None:
+        evaluate(first)
+    run[first] = True
     keep = truth["keep"].ravel()
     trace, first_keep = [], None
     while True:
@@ -227,6 +233,8 @@ def surrogate_search(cells, members, spec, bounds, nl: int, seed: int, truth) ->
             nxt += surrogate.thompson_batch(s, cells, 0.02, SUR_Q - len(nxt), exclude=ex, seed=seed + 1000 * len(trace))
         if not nxt:  # no votes left for a cell not run: run the most probable one
             nxt = [int(np.flatnonzero(~run)[np.argmax(p_min[~run])])]
+        if evaluate is not None:
+            evaluate(nxt)
         run[nxt] = True
     settled = next((tr["members"] for i, tr in enumerate(trace) if all(t2["best_not_ruled_out"] for t2 in trace[i:])), None)
     return {"seed": seed, "trace": trace, "first_not_ruled_out_members": first_keep, "settled_members": settled,
@@ -267,6 +275,59 @@ def cmd_surrogate(a) -> None:
         out["grids"][name] = per
         with open(path, "w") as fh:
             json.dump(out, fh, indent=1)
+
+
+LIVE_SEEDS, LIVE_START = (3, 4), 0  # the live search's realisations (not the grid's 1 and 2) and Latin start
+
+
+def cmd_surrogate_live(a) -> None:
+    """The surrogate search run live over the 0.24-0.45 m cells with seeds 3 and 4 (realisations
+    the grid did not run), from Latin start 0, on combined:P1+P2: each round's cells run as one
+    batch per build (a fresh Problem each, so every member repeats bitwise), cached by round in
+    --work, the members written to results as they come.  Its stop is then judged against the
+    grid's answer from seeds 1 and 2: out-of-sample."""
+    from mpsjax import objectives, problem
+
+    rows = committed_rows(OUT / f"grid_l0_{a.l0:g}.csv")
+    cells, _ = cells_of(rows, ALL_LENGTHS)
+    members = [[] for _ in cells]
+    cfgs = {b: scene(a.l0, b) for b in (BASE, LONG_BASE)}
+    objs = {b: [objectives.parse(c, sp) for sp in SPECS] for b, c in cfgs.items()}
+    os.makedirs(a.work, exist_ok=True)
+    done: list[dict] = []
+    csv_path = OUT / f"surrogate_live_l0_{a.l0:g}.csv"
+    n_round = [0]
+
+    def evaluate(idx):
+        cache = os.path.join(a.work, f"surrogate_live_l0_{a.l0:g}_r{n_round[0]}.json")
+        if os.path.exists(cache):
+            chunk = json.load(open(cache))
+        else:
+            chunk = []
+            for b in (BASE, LONG_BASE):
+                mine = [i for i in idx if (cells[i][1] > LENGTHS[-1] + 1e-9) == (b == LONG_BASE)]  # beyond 0.36 m: the long build
+                if mine:
+                    rws = np.array([[*cells[i], sd] for i in mine for sd in LIVE_SEEDS])
+                    part = run_chunk({"prob": problem.build(cfgs[b])}, KEYS, objs[b], rws, b, cache + ".part", a.progress)
+                    chunk += [{**r, "round": n_round[0]} for r in part]
+            json.dump(chunk, open(cache, "w"))
+        for r in chunk:
+            i = next(k for k, c in enumerate(cells) if abs(c[0] - r["height"]) < 1e-9 and abs(c[1] - r["length"]) < 1e-9)
+            members[i].append(r)
+        done.extend(chunk)
+        _common.write_csv(done, csv_path)
+        wall = sum({r["plate_base_m"]: r["chunk_wall_s"] for r in chunk}.values())
+        print(f"live round {n_round[0]}: cells {[cells[i].tolist() for i in idx]}, {len(chunk)} members, {wall:.0f} s", flush=True)
+        n_round[0] += 1
+
+    truth = grid_answer(rows, OPT_SPEC, ALL_LENGTHS)
+    bounds = [(float(HEIGHTS[0]), float(HEIGHTS[-1])), (float(ALL_LENGTHS[0]), float(ALL_LENGTHS[-1]))]
+    res = surrogate_search(cells, members, OPT_SPEC, bounds, len(ALL_LENGTHS), LIVE_START, truth, evaluate=evaluate)
+    calls = {(r["round"], r["plate_base_m"]): r["chunk_wall_s"] for r in done}  # one wall time per batched call
+    res["seeds"], res["wall_s"], res["calls"] = list(LIVE_SEEDS), float(sum(calls.values())), len(calls)
+    with open(OUT / f"surrogate_live_l0_{a.l0:g}.json", "w") as fh:
+        json.dump(res, fh, indent=1)
+    print(json.dumps({k: v for k, v in res.items() if k != "trace"}), flush=True)
 
 
 def cmd_replay_check(a) -> None:
@@ -406,6 +467,28 @@ def surrogate_section(l0: float) -> list[str]:
             "[range] over the replays; a cell costs 2.", "", _common.markdown_table(out), ""]
 
 
+def live_section(l0: float) -> list[str]:
+    path = OUT / f"surrogate_live_l0_{l0:g}.json"
+    if not path.exists():
+        return []
+    res = json.load(open(path))
+    rows = committed_rows(OUT / f"grid_l0_{l0:g}.csv")
+    g = grid_answer(rows, OPT_SPEC, ALL_LENGTHS)
+    tr = [{"member-runs": t["members"], "cells run": t["cells_run"], "declared best (h, L), m": f"({t['best'][0]:.3f}, {t['best'][1]:.2f})",
+           "its posterior mean, Pa": f"{t['best_mean']:.0f}", "P(minimiser not run)": f"{t['p_minimiser_not_run']:.3f}",
+           "grid (seeds 1, 2): not ruled out": "yes" if t["best_not_ruled_out"] else "no",
+           "grid's best": "yes" if t["best_is_grid_best"] else "no"} for t in res["trace"]]
+    fb = res["final_best"]
+    i, j = cell_of(fb)[0], int(np.argmin(np.abs(ALL_LENGTHS - fb[1])))
+    return ["# The surrogate search, live (seeds 3 and 4)", "",
+            f"`python experiments/design_2d.py surrogate_live --l0 {l0:g}`: {OPT_SPEC} over the 0.24-0.45 m cells with seeds "
+            f"{', '.join(map(str, res['seeds']))}, realisations the grid did not run, Latin start {LIVE_START}; "
+            f"{res['stop_members']} member-runs in {res['wall_s']:.0f} s ({res['calls']} batched calls, a fresh Problem each). "
+            f"It stopped at ({fb[0]:.3f} m, {fb[1]:.2f} m); the grid's own seeds read that cell {g['means'][i, j]:.0f} Pa against "
+            f"their best {np.nanmin(g['means']):.0f} Pa, " + ("not ruled out" if res["final_not_ruled_out"] else "ruled out") + ".",
+            "", _common.markdown_table(tr), ""]
+
+
 def cmd_analyse(a) -> int:
     import matplotlib
 
@@ -431,7 +514,7 @@ def cmd_analyse(a) -> int:
                   f"The 0.39-0.45 m columns ({n_long} member-runs) come from a {LONG_BASE:g} m config plate "
                   f"({round(LONG_BASE / a.l0)} columns), the others from {BASE:g} m ({round(BASE / a.l0)} columns); "
                   "the stretch check below says how much the build changes a cell.", ""] + text
-    lines += stretch_section(a.l0, rows_all) + replay_section(a.l0) + surrogate_section(a.l0)
+    lines += stretch_section(a.l0, rows_all) + replay_section(a.l0) + surrogate_section(a.l0) + live_section(a.l0)
     if opath.exists():
         res = json.load(open(opath))
         g = answers[OPT_SPEC]
@@ -495,7 +578,7 @@ def cmd_analyse(a) -> int:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("step", choices=["grid", "optimize", "surrogate", "replay_check", "analyse"])
+    ap.add_argument("step", choices=["grid", "optimize", "surrogate", "surrogate_live", "replay_check", "analyse"])
     ap.add_argument("--l0", type=float, default=0.03, choices=sorted(LEVEL), help="particle spacing, m (default %(default)s)")
     ap.add_argument("--progress", action="store_true", help="progress bars on stderr")
     ap.add_argument("--cached-only", action="store_true", help="grid: write the CSV from the lengths already run, run none")
@@ -518,7 +601,7 @@ def main(argv=None) -> int:
     except RuntimeError:
         pass
     _common.setup(x64=False)
-    {"grid": cmd_grid, "optimize": cmd_optimize, "replay_check": cmd_replay_check}[a.step](a)
+    {"grid": cmd_grid, "optimize": cmd_optimize, "replay_check": cmd_replay_check, "surrogate_live": cmd_surrogate_live}[a.step](a)
     return 0
 
 

@@ -50,3 +50,24 @@ def test_surrogate_search_stops_on_the_minimum_in_fewer_runs_than_the_grid():
     last = res["trace"][-1]
     assert last["stop"] and last["missing_neighbours"] == 0 and last["p_minimiser_not_run"] < d2.SUR_STOP
     assert [t["members"] for t in res["trace"]] == sorted({t["members"] for t in res["trace"]})  # grows every round
+
+
+@pytest.mark.slow  # about a minute of GP fits on 2 cores
+def test_a_live_search_asks_for_exactly_the_cells_it_reads():
+    rows, spec = synthetic_rows(np.random.default_rng(1))
+    cells, full = d2.cells_of(rows, d2.ALL_LENGTHS)
+    truth = d2.grid_answer(rows, spec, d2.ALL_LENGTHS)
+    bounds = [(0.20, 0.30), (0.24, 0.45)]
+    live = [[] for _ in cells]
+    asked = []
+
+    def evaluate(idx):
+        assert not any(live[i] for i in idx)  # never a cell twice
+        asked.extend(idx)
+        for i in idx:
+            live[i] = list(full[i])
+
+    res = d2.surrogate_search(cells, live, spec, bounds, len(d2.ALL_LENGTHS), 2, truth, evaluate=evaluate)
+    replay = d2.surrogate_search(cells, full, spec, bounds, len(d2.ALL_LENGTHS), 2, truth)
+    assert res["trace"] == replay["trace"]  # the same decisions from the same members
+    assert 2 * len(asked) == res["stop_members"]
