@@ -178,6 +178,11 @@ def cells_of(rows, lengths):
     return cells, members
 
 
+def cell_index(cells, r) -> int:
+    """The index of member row r's (height, length) among ``cells`` (C, 2) (exact to 1e-9 m)."""
+    return int(np.flatnonzero((np.abs(cells[:, 0] - r["height"]) < 1e-9) & (np.abs(cells[:, 1] - r["length"]) < 1e-9))[0])
+
+
 def latin_cells(nh: int, nl: int, n: int, seed: int) -> list[int]:
     """n cell indices (row-major over nh x nl) of a Latin hypercube on the indices: each of n evenly
     spread height and length indices once, paired by a seeded shuffle."""
@@ -208,8 +213,7 @@ def surrogate_search(cells, members, spec, bounds, nl: int, seed: int, truth, ev
         n_members = sum(len(members[c]) for c in np.flatnonzero(run))
         if first_keep is None and keep[run].any():
             first_keep = n_members
-        cell_id = {tuple(np.round(c, 9)): i for i, c in enumerate(cells)}
-        t = search.level_table([{**r, "value": cell_id[(round(r["height"], 9), round(r["length"], 9))]} for r in ms], spec)
+        t = search.level_table([{**r, "value": cell_index(cells, r)} for r in ms], spec)
         s = surrogate.fit([[r["height"], r["length"]] for r in ms], 0.02, [r[spec] for r in ms], t["pooled_std"] ** 2, bounds, pad=16)
         mu, _ = surrogate.predict(s, cells, 0.02)
         p_min = surrogate.minimiser_probability(s, cells, 0.02, seed=seed)
@@ -312,8 +316,7 @@ def cmd_surrogate_live(a) -> None:
                     chunk += [{**r, "round": n_round[0]} for r in part]
             json.dump(chunk, open(cache, "w"))
         for r in chunk:
-            i = next(k for k, c in enumerate(cells) if abs(c[0] - r["height"]) < 1e-9 and abs(c[1] - r["length"]) < 1e-9)
-            members[i].append(r)
+            members[cell_index(cells, r)].append(r)
         done.extend(chunk)
         _common.write_csv(done, csv_path)
         wall = sum({r["plate_base_m"]: r["chunk_wall_s"] for r in chunk}.values())
@@ -376,8 +379,9 @@ def grid_answer(rows, spec, lengths=LENGTHS):
             "dof": t["dof"], "half": half.reshape(H, L), "best": b, "keep": keep.reshape(H, L)}
 
 
-def cell_of(x) -> tuple[int, int]:
-    return int(np.argmin(np.abs(HEIGHTS - x[0]))), int(np.argmin(np.abs(LENGTHS - x[1])))
+def cell_of(x, lengths=LENGTHS) -> tuple[int, int]:
+    """(height index, length index) of the grid cell nearest the point x = (height, length), m."""
+    return int(np.argmin(np.abs(HEIGHTS - x[0]))), int(np.argmin(np.abs(lengths - x[1])))
 
 
 def grid_section(rows, lengths, title: str):
@@ -479,7 +483,7 @@ def live_section(l0: float) -> list[str]:
            "grid (seeds 1, 2): not ruled out": "yes" if t["best_not_ruled_out"] else "no",
            "grid's best": "yes" if t["best_is_grid_best"] else "no"} for t in res["trace"]]
     fb = res["final_best"]
-    i, j = cell_of(fb)[0], int(np.argmin(np.abs(ALL_LENGTHS - fb[1])))
+    i, j = cell_of(fb, ALL_LENGTHS)
     return ["# The surrogate search, live (seeds 3 and 4)", "",
             f"`python experiments/design_2d.py surrogate_live --l0 {l0:g}`: {OPT_SPEC} over the 0.24-0.45 m cells with seeds "
             f"{', '.join(map(str, res['seeds']))}, realisations the grid did not run, Latin start {LIVE_START}; "
