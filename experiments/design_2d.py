@@ -192,12 +192,13 @@ def latin_cells(nh: int, nl: int, n: int, seed: int) -> list[int]:
     return [int(i * nl + j) for i, j in zip(rng.permutation(hi), li)]
 
 
-def surrogate_search(cells, members, spec, bounds, nl: int, seed: int, truth, evaluate=None) -> dict:
+def surrogate_search(cells, members, spec, bounds, nl: int, seed: int, truth, evaluate=None, l0: float = 0.02) -> dict:
     """One replay of the surrogate search (the docstring's rules) over ``cells`` (C, 2) whose
     ``members`` (C lists of rows) are read instead of run.  truth: the grid's answer
     (:func:`grid_answer` over the same cells).  evaluate(cell indices): run those cells and fill
     their ``members`` entries (a live search; None: a replay).  Returns the trace (one dict per
-    round) and the member-runs at which it first ran a not-ruled-out cell and at its stop."""
+    round) and the member-runs at which it first ran a not-ruled-out cell and at its stop.  l0: the
+    members' spacing, m (one level: the surrogate's resolution coordinate is 0 throughout)."""
     from mpsjax import search, surrogate
 
     C = len(cells)
@@ -214,9 +215,9 @@ def surrogate_search(cells, members, spec, bounds, nl: int, seed: int, truth, ev
         if first_keep is None and keep[run].any():
             first_keep = n_members
         t = search.level_table([{**r, "value": cell_index(cells, r)} for r in ms], spec)
-        s = surrogate.fit([[r["height"], r["length"]] for r in ms], 0.02, [r[spec] for r in ms], t["pooled_std"] ** 2, bounds, pad=16)
-        mu, _ = surrogate.predict(s, cells, 0.02)
-        p_min = surrogate.minimiser_probability(s, cells, 0.02, seed=seed)
+        s = surrogate.fit([[r["height"], r["length"]] for r in ms], l0, [r[spec] for r in ms], t["pooled_std"] ** 2, bounds, pad=16)
+        mu, _ = surrogate.predict(s, cells, l0)
+        p_min = surrogate.minimiser_probability(s, cells, l0, seed=seed)
         best = int(np.flatnonzero(run)[np.argmin(mu[run])])
         bi, bj = divmod(best, nl)
         nbrs = [ii * nl + jj for ii, jj in ((bi - 1, bj), (bi + 1, bj), (bi, bj - 1), (bi, bj + 1))
@@ -234,7 +235,7 @@ def surrogate_search(cells, members, spec, bounds, nl: int, seed: int, truth, ev
         if len(nxt) < SUR_Q:
             ex = run.copy()
             ex[nxt] = True
-            nxt += surrogate.thompson_batch(s, cells, 0.02, SUR_Q - len(nxt), exclude=ex, seed=seed + 1000 * len(trace))
+            nxt += surrogate.thompson_batch(s, cells, l0, SUR_Q - len(nxt), exclude=ex, seed=seed + 1000 * len(trace))
         if not nxt:  # no votes left for a cell not run: run the most probable one
             nxt = [int(np.flatnonzero(~run)[np.argmax(p_min[~run])])]
         if evaluate is not None:
@@ -269,7 +270,7 @@ def cmd_surrogate(a) -> None:
             reps = []
             for seed in range(SUR_REPLAYS):
                 t0 = time.perf_counter()
-                reps.append(surrogate_search(cells, members, spec, bounds, len(lengths), seed, truth))
+                reps.append(surrogate_search(cells, members, spec, bounds, len(lengths), seed, truth, l0=a.l0))
                 print(f"surrogate {name} {spec} replay {seed}: first not-ruled-out {reps[-1]['first_not_ruled_out_members']}, "
                       f"settled {reps[-1]['settled_members']}, stop {reps[-1]['stop_members']} member-runs, final best "
                       f"{reps[-1]['final_best']} ({'grid best' if reps[-1]['final_is_grid_best'] else 'not ruled out' if reps[-1]['final_not_ruled_out'] else 'RULED OUT'}), "
@@ -325,7 +326,7 @@ def cmd_surrogate_live(a) -> None:
 
     truth = grid_answer(rows, OPT_SPEC, ALL_LENGTHS)
     bounds = [(float(HEIGHTS[0]), float(HEIGHTS[-1])), (float(ALL_LENGTHS[0]), float(ALL_LENGTHS[-1]))]
-    res = surrogate_search(cells, members, OPT_SPEC, bounds, len(ALL_LENGTHS), LIVE_START, truth, evaluate=evaluate)
+    res = surrogate_search(cells, members, OPT_SPEC, bounds, len(ALL_LENGTHS), LIVE_START, truth, evaluate=evaluate, l0=a.l0)
     calls = {(r["round"], r["plate_base_m"]): r["chunk_wall_s"] for r in done}  # one wall time per batched call
     res["seeds"], res["wall_s"], res["calls"] = list(LIVE_SEEDS), float(sum(calls.values())), len(calls)
     with open(OUT / f"surrogate_live_l0_{a.l0:g}.json", "w") as fh:
