@@ -102,7 +102,8 @@ def cmd_grid(a) -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     gpath = OUT / f"grid_l0_{a.l0:g}.csv"
     committed = committed_rows(gpath)
-    rows_out = [r for r in committed if not any(abs(r["length"] - L) < 1e-9 for L in (LONG_LENGTHS if a.long else LENGTHS))]
+    lengths = LONG_LENGTHS if a.long else LENGTHS
+    rows_out = [r for r in committed if not of_lengths([r], lengths)]
 
     def chunk_of(tag, rows):
         """Members rows (M, 3) of (height, length, seed) from the ``base`` build, cached as ``tag``."""
@@ -112,8 +113,8 @@ def cmd_grid(a) -> None:
         state["prob"] = state["prob"] or problem.build(cfg)
         return run_chunk(state, KEYS, objs, rows, base, cache, a.progress)
 
-    for L in (LONG_LENGTHS if a.long else LENGTHS):
-        done = [r for r in committed if abs(r["length"] - L) < 1e-9]
+    for L in lengths:
+        done = of_lengths(committed, [L])
         if len(done) == len(HEIGHTS) * len(SEEDS):  # finished in an earlier checkout: the committed CSV's rows
             rows_out += done
             continue
@@ -145,6 +146,16 @@ def run_chunk(state, keys, objs, rows, base, cache, progress) -> list[dict]:
              for r, Jr, st in zip(rows, J, status)]
     json.dump(chunk, open(cache, "w"))
     return chunk
+
+
+def of_lengths(rows, lengths) -> list[dict]:
+    """The member rows whose plate length is one of ``lengths`` (m, to 1e-9 m)."""
+    return [r for r in rows if np.min(np.abs(np.asarray(lengths) - r["length"])) < 1e-9]
+
+
+def has_lengths(rows, lengths) -> bool:
+    """Whether the rows hold every one of ``lengths`` (a grid's columns all run)."""
+    return all(of_lengths(rows, [L]) for L in lengths)
 
 
 def committed_rows(path) -> list[dict]:
@@ -258,11 +269,11 @@ def cmd_surrogate(a) -> None:
     for name, lengths in (("0.24-0.36", LENGTHS), ("0.24-0.45", ALL_LENGTHS)):
         if a.grid and name != a.grid:
             continue
-        if not all(any(abs(r["length"] - L) < 1e-9 for r in rows) for L in lengths):
+        if not has_lengths(rows, lengths):
             print(f"surrogate: grid {name} m not complete; skipped", flush=True)
             continue
         cells, members = cells_of(rows, lengths)
-        sub = [r for r in rows if any(abs(r["length"] - L) < 1e-9 for L in lengths)]
+        sub = of_lengths(rows, lengths)
         bounds = [(float(HEIGHTS[0]), float(HEIGHTS[-1])), (float(lengths[0]), float(lengths[-1]))]
         per = {}
         for spec in SPECS:
@@ -365,7 +376,7 @@ def grid_answer(rows, spec, lengths=LENGTHS):
     half-width, and the cells not ruled out (search.contenders; a bool (H, L) array)."""
     from mpsjax import search
 
-    rows = [r for r in rows if np.min(np.abs(np.asarray(lengths) - r["length"])) < 1e-9]  # this grid's lengths only
+    rows = of_lengths(rows, lengths)  # this grid's lengths only
     H, L = len(HEIGHTS), len(lengths)
     cell = lambda r: int(np.argmin(np.abs(HEIGHTS - r["height"]))) * L + int(np.argmin(np.abs(lengths - r["length"])))  # noqa: E731
     t = search.level_table([{**r, "value": cell(r)} for r in rows], spec)
@@ -504,17 +515,17 @@ def cmd_analyse(a) -> int:
     if not gpath.exists():
         raise SystemExit(f"analyse: no {gpath} (run the grid first)")
     rows_all = committed_rows(gpath)
-    rows = [r for r in rows_all if np.min(np.abs(LENGTHS - r["length"])) < 1e-9]
+    rows = of_lengths(rows_all, LENGTHS)
     lines = [f"# Two design parameters: baffle height and length (written by `python experiments/design_2d.py analyse --l0 {a.l0:g}`)",
              "", f"Case 2 (the study form, 10 s, float32) at l0 = {a.l0:g}: the grid, {len(HEIGHTS)} heights x "
              f"{len(LENGTHS)} lengths x {len(SEEDS)} seeds ({len(rows)} member-runs, {sum(r['status'] != 'ok' for r in rows)} not ok), "
              "and the random-direction optimiser (the script's docstring has the choices, made before running).", ""]
     text, answers = grid_section(rows, LENGTHS, "")
     lines += text
-    long_done = all(any(abs(r["length"] - L) < 1e-9 for r in rows_all) for L in LONG_LENGTHS)
+    long_done = has_lengths(rows_all, LONG_LENGTHS)
     if long_done:
         text, answers_long = grid_section(rows_all, ALL_LENGTHS, " (lengths to 0.45 m)")
-        n_long = sum(np.min(np.abs(LONG_LENGTHS - r["length"])) < 1e-9 for r in rows_all)
+        n_long = len(of_lengths(rows_all, LONG_LENGTHS))
         lines += ["# Longer plates: lengths 0.24-0.45 m", "",
                   f"The 0.39-0.45 m columns ({n_long} member-runs) come from a {LONG_BASE:g} m config plate "
                   f"({round(LONG_BASE / a.l0)} columns), the others from {BASE:g} m ({round(BASE / a.l0)} columns); "

@@ -153,7 +153,8 @@ def fit(values, l0s, y, noise_var, bounds, *, l0_ref: float | None = None, steps
     neg_log_likelihood then holds the pads' near-constant terms too)."""
     import jax.numpy as jnp
 
-    K = len(design_bounds(bounds))
+    b = design_bounds(bounds)
+    K = len(b)
     y = np.asarray(y, float)
     values = np.asarray(values, float).reshape(len(y), K)
     l0s = np.broadcast_to(np.asarray(l0s, float), y.shape)
@@ -187,7 +188,6 @@ def fit(values, l0s, y, noise_var, bounds, *, l0_ref: float | None = None, steps
     if K == 1:
         hyper["lu"] = hyper["lu"][0]
     hyper["neg_log_likelihood"] = best[1]
-    b = design_bounds(bounds)
     bounds_out = tuple(map(float, b[0])) if K == 1 else tuple(tuple(map(float, r)) for r in b)
     return Surrogate(hyper, X, ys, noise, bounds_out, l0_ref, y_mean, y_std)
 
