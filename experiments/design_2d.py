@@ -8,6 +8,8 @@ same answer (issue 26).
     python experiments/design_2d.py surrogate  # the GP surrogate search over the grid's cells, replayed
     python experiments/design_2d.py surrogate_live  # the same search run, with seeds 3 and 4
     python experiments/design_2d.py replay_check  # two grid members re-run in another batch: replay is exact?
+    python experiments/design_2d.py refine --l0 0.014  # the next level: a two-level surrogate picks its cells
+    python experiments/design_2d.py confirm --l0 0.01  # the finest level: two cells of the 0.014 answer
     python experiments/design_2d.py analyse    # tables and figure from the two
 
 The scene is the landscape's (``configs/study_case2.toml``, the study form, 10 s of the 8-degree
@@ -45,6 +47,28 @@ Chosen before running:
   each probe, over the 0.24-0.36 m grid (the optimiser's bounds) and over 0.24-0.45 m;
   `surrogate_live` runs it once on combined:P1+P2 over 0.24-0.45 m with seeds 3 and 4.
 
+- the next level (`refine --l0 0.014`, written after the l0 = 0.02 grid, its long plates and the
+  live search, run once as written): the cells are the 0.24-0.45 m grid's 40 (the same
+  resolution); l0 = 0.014 as design_search.py's level there (Δt 1.25e-3 with cfl control, a
+  0.014 m plate), each length built from its own config plate (round(L / l0) columns at about l0:
+  no stretch), seeds 1 and 2, a fresh Problem a batch.  Round 0 runs the coarser level's answer for
+  combined:P1+P2: its cells not ruled out and the 4-neighbours of its best (at 0.014 from the
+  l0 = 0.02 grid: 0.25 m x 0.33-0.45 m, and 0.225 / 0.275 m at 0.45 m; 7 cells, 14 member-runs).
+  Each later round fits the surrogate over (height, length, ln l0) to every member of every level
+  run (at 0.014: the l0 = 0.03 grid over 0.24-0.36 m, the 0.02 grid over 0.24-0.45 m and this
+  level's members; each level's pooled variance over seeds as its noise), declares the fine level's best (the cell
+  run there of lowest posterior mean at the fine l0), runs its missing 4-neighbours, then batch
+  Thompson sampling at the fine l0 over the cells not run there, 2 cells a round; it stops when
+  P(the fine level's minimiser is a cell not run there) < 5 % with the best's neighbours run, or
+  after 3 rounds beyond the first (26 member-runs at most: the budget of one session).  The fine
+  level's answer per objective is then the grid rule over the cells it ran (best, 95 % interval,
+  cells not ruled out) beside the surrogate's probability that a cell not run is the minimiser.
+- the finest level (`confirm --l0 0.01`, written while the l0 = 0.014 refine ran, before its
+  answer was read; what one session's remaining budget buys, about 20 minutes): two cells of the
+  l0 = 0.014 members, its lowest mean of combined:P1+P2 and its lowest at any other height (the
+  other basin), seeds 1 and 2, the 0.014 level's scene at l0 = 0.01; it says whether the two
+  keep their order, not where the 0.01 minimum lies.
+
 The grid's answer per objective: the best cell's mean with a 95 % interval (Student's t on the
 pooled std over seeds) and the cells not ruled out (interval's lower end at or below the best's
 upper end).  The optimiser reaches that answer at the first evaluation whose point lies in the
@@ -78,7 +102,10 @@ OPT_SPEC = "combined:P1+P2"
 STARTS = [[0.21, 0.35], [0.29, 0.25]]
 PAIRS, ITERS = 4, 2
 BOUNDS = [(float(HEIGHTS[0]), float(HEIGHTS[-1])), (float(LENGTHS[0]), float(LENGTHS[-1]))]
-LEVEL = {0.03: {"solver.dt": 1.5e-3, "baffles.0.thickness": 0.015}, 0.02: {"solver.dt": 1.0e-3, "baffles.0.thickness": 0.014}}
+CFL = {"solver.dt": 1.25e-3, "solver.dt_control": "cfl"}  # design_search.py's fine levels
+LEVEL = {0.03: {"solver.dt": 1.5e-3, "baffles.0.thickness": 0.015}, 0.02: {"solver.dt": 1.0e-3, "baffles.0.thickness": 0.014},
+         0.014: {**CFL, "baffles.0.thickness": 0.014}, 0.01: {**CFL, "baffles.0.thickness": 0.014}}
+COARSER = {0.014: 0.02, 0.01: 0.014}  # refine: a level and the level whose answer seeds its first round
 OUT = _common.RESULTS / "design_2d"
 
 
@@ -194,6 +221,28 @@ def cell_index(cells, r) -> int:
     return int(np.flatnonzero((np.abs(cells[:, 0] - r["height"]) < 1e-9) & (np.abs(cells[:, 1] - r["length"]) < 1e-9))[0])
 
 
+def neighbours(c: int, nl: int) -> list[int]:
+    """The 4-neighbours (lower, higher, shorter, longer) of cell index c on the HEIGHTS x nl
+    lengths grid (row-major), those inside it."""
+    bi, bj = divmod(c, nl)
+    return [ii * nl + jj for ii, jj in ((bi - 1, bj), (bi + 1, bj), (bi, bj - 1), (bi, bj + 1))
+            if 0 <= ii < len(HEIGHTS) and 0 <= jj < nl]
+
+
+def next_cells(s, cells, l0: float, run, missing, p_min, seed: int) -> list[int]:
+    """The next SUR_Q cells to run: the declared best's ``missing`` neighbours first, then batch
+    Thompson sampling (seed) at l0 over the cells not run; if no draw votes for one, the cell not
+    run of highest minimiser probability p_min (C,)."""
+    from mpsjax import surrogate
+
+    nxt = missing[:SUR_Q]
+    if len(nxt) < SUR_Q:
+        ex = run.copy()
+        ex[nxt] = True
+        nxt += surrogate.thompson_batch(s, cells, l0, SUR_Q - len(nxt), exclude=ex, seed=seed)
+    return nxt or [int(np.flatnonzero(~run)[np.argmax(p_min[~run])])]
+
+
 def latin_cells(nh: int, nl: int, n: int, seed: int) -> list[int]:
     """n cell indices (row-major over nh x nl) of a Latin hypercube on the indices: each of n evenly
     spread height and length indices once, paired by a seeded shuffle."""
@@ -230,10 +279,7 @@ def surrogate_search(cells, members, spec, bounds, nl: int, seed: int, truth, ev
         mu, _ = surrogate.predict(s, cells, l0)
         p_min = surrogate.minimiser_probability(s, cells, l0, seed=seed)
         best = int(np.flatnonzero(run)[np.argmin(mu[run])])
-        bi, bj = divmod(best, nl)
-        nbrs = [ii * nl + jj for ii, jj in ((bi - 1, bj), (bi + 1, bj), (bi, bj - 1), (bi, bj + 1))
-                if 0 <= ii < len(HEIGHTS) and 0 <= jj < nl]
-        missing = [c for c in nbrs if not run[c]]
+        missing = [c for c in neighbours(best, nl) if not run[c]]
         p_unrun = float(p_min[~run].sum())
         stop = (p_unrun < SUR_STOP and not missing) or run.all()
         trace.append({"members": n_members, "cells_run": int(run.sum()), "best": cells[best].tolist(),
@@ -242,13 +288,7 @@ def surrogate_search(cells, members, spec, bounds, nl: int, seed: int, truth, ev
                       "p_minimiser_not_run": p_unrun, "missing_neighbours": len(missing), "stop": bool(stop)})
         if stop:
             break
-        nxt = missing[:SUR_Q]
-        if len(nxt) < SUR_Q:
-            ex = run.copy()
-            ex[nxt] = True
-            nxt += surrogate.thompson_batch(s, cells, l0, SUR_Q - len(nxt), exclude=ex, seed=seed + 1000 * len(trace))
-        if not nxt:  # no votes left for a cell not run: run the most probable one
-            nxt = [int(np.flatnonzero(~run)[np.argmax(p_min[~run])])]
+        nxt = next_cells(s, cells, l0, run, missing, p_min, seed + 1000 * len(trace))
         if evaluate is not None:
             evaluate(nxt)
         run[nxt] = True
@@ -343,6 +383,158 @@ def cmd_surrogate_live(a) -> None:
     with open(OUT / f"surrogate_live_l0_{a.l0:g}.json", "w") as fh:
         json.dump(res, fh, indent=1)
     print(json.dumps({k: v for k, v in res.items() if k != "trace"}), flush=True)
+
+
+REFINE_SEEDS, REFINE_ROUNDS = (1, 2), 3  # refine: realisations, and rounds after the first at most
+
+
+def level_rows(l0: float) -> list[dict]:
+    """Every member row at level l0 (m): the grid's (all lengths) and refine's, each with its 'l0'."""
+    rows = committed_rows(OUT / f"grid_l0_{l0:g}.csv") + refine_rows(l0)
+    return [{**r, "l0": l0} for r in rows]
+
+
+def refine_rows(l0: float) -> list[dict]:
+    """The refine step's committed member rows at l0 (numbers as floats); [] if none."""
+    return [{**r, "round": int(r["round"])} for r in committed_rows(OUT / f"refine_l0_{l0:g}.csv")]
+
+
+def first_cells(cells, rows, lengths) -> list[int]:
+    """Round 0 of refine: the cells (indices into ``cells``) of the coarser level's answer for
+    OPT_SPEC over its ``rows``: those not ruled out and the 4-neighbours of its best."""
+    g = grid_answer(rows, OPT_SPEC, lengths)
+    L = g["keep"].shape[1]
+    pick = {i * L + j for i, j in np.argwhere(g["keep"])}
+    pick |= set(neighbours(int(np.ravel_multi_index(g["best"], g["keep"].shape)), L))
+    return sorted(int(c) for c in pick)
+
+
+def level_fit(cells, rows_by_level, spec: str, bounds):
+    """The surrogate over (height, length, ln l0) fitted to every ok member of every level
+    (rows_by_level: {l0: rows}), each level's noise its pooled variance over seeds."""
+    from mpsjax import search, surrogate
+
+    X, l0s, y, nv = [], [], [], []
+    for l0, rows in rows_by_level.items():
+        ok = [r for r in rows if r["status"] == "ok" and math.isfinite(r[spec])]
+        t = search.level_table([{**r, "value": cell_index(cells, r)} for r in ok], spec)
+        X += [[r["height"], r["length"]] for r in ok]
+        l0s += [l0] * len(ok)
+        y += [r[spec] for r in ok]
+        nv += [t["pooled_std"] ** 2] * len(ok)
+    return surrogate.fit(X, l0s, y, nv, bounds, pad=16)
+
+
+def cmd_refine(a) -> None:
+    """The next level of the two-parameter question (the docstring's rules): round 0 the coarser
+    level's answer, then rounds chosen by the two-level surrogate at this l0, each round's cells
+    run as one batch per plate length (its own build, a fresh Problem), cached per batch in
+    --work, the members written to results/design_2d/refine_l0_<l0>.csv as they come."""
+    if a.l0 not in COARSER:
+        raise SystemExit(f"refine: --l0 must be one of {sorted(COARSER)} (a level with a coarser one), got {a.l0:g}")
+    coarse = COARSER[a.l0]
+    data = {lv: level_rows(lv) for lv in sorted(LEVEL, reverse=True) if lv >= coarse}  # every coarser level's members
+    if not has_lengths(committed_rows(OUT / "grid_l0_0.02.csv"), ALL_LENGTHS):
+        raise SystemExit("refine: needs the l0 = 0.02 grid over 0.24-0.45 m (grid --l0 0.02, then grid --l0 0.02 --long)")
+    cells, _ = cells_of([], ALL_LENGTHS)
+    os.makedirs(a.work, exist_ok=True)
+    OUT.mkdir(parents=True, exist_ok=True)
+    csv_path = OUT / f"refine_l0_{a.l0:g}.csv"
+    fine: list[dict] = []
+
+    def evaluate(idx, rnd):
+        run_cells(a, cells, idx, rnd, "refine", fine, csv_path)
+
+    refine_search(cells, data, coarse, a.l0, evaluate, fine, OUT / f"refine_l0_{a.l0:g}.json")
+
+
+def run_cells(a, cells, idx, rnd: int, tag: str, rows: list, csv_path) -> None:
+    """Run cells ``idx`` (indices into ``cells``) at --l0 with REFINE_SEEDS, one batch per plate
+    length (each length its own config plate, a fresh Problem), cached in --work as
+    <tag>_l0_<l0>_r<rnd>_L<length>.json; append their rows (with 'round') to ``rows`` and write
+    them all to ``csv_path`` after each batch."""
+    from mpsjax import objectives, problem
+
+    for L in sorted({float(cells[i][1]) for i in idx}):
+        mine = [i for i in idx if abs(cells[i][1] - L) < 1e-9]
+        cache = os.path.join(a.work, f"{tag}_l0_{a.l0:g}_r{rnd}_L{L:g}.json")
+        if os.path.exists(cache):
+            part = json.load(open(cache))
+        else:
+            cfg = scene(a.l0, L)
+            objs = [objectives.parse(cfg, sp) for sp in SPECS]
+            rws = np.array([[*cells[i], sd] for i in mine for sd in REFINE_SEEDS])
+            part = run_chunk({"prob": problem.build(cfg)}, KEYS, objs, rws, L, cache, a.progress)
+        rows.extend({**r, "round": rnd} for r in part)
+        _common.write_csv(rows, csv_path)
+        print(f"{tag} l0 {a.l0:g} round {rnd}: length {L:g}, heights {[float(cells[i][0]) for i in mine]}, "
+              f"{len(part)} members in {part[0]['chunk_wall_s']:.0f} s", flush=True)
+
+
+def confirm_cells(cells, rows) -> list[int]:
+    """The confirm step's cells (indices into ``cells``): among the cells run in ``rows`` (a
+    level's members), the lowest mean of OPT_SPEC, and the lowest at any other height."""
+    g = grid_answer(rows, OPT_SPEC, ALL_LENGTHS)
+    m = np.where(np.isfinite(g["means"]), g["means"], np.inf)
+    i, j = g["best"]
+    other = np.where(np.arange(len(HEIGHTS))[:, None] == i, np.inf, m)
+    oi, oj = np.unravel_index(int(np.argmin(other)), m.shape)
+    return [int(i * len(ALL_LENGTHS) + j), int(oi * len(ALL_LENGTHS) + oj)]
+
+
+def cmd_confirm(a) -> None:
+    """The finest level's check (the docstring's rules): the coarser level's best cell for
+    OPT_SPEC and its best at another height, seeds 1 and 2, at --l0."""
+    if a.l0 not in COARSER:
+        raise SystemExit(f"confirm: --l0 must be one of {sorted(COARSER)} (a level with a coarser one), got {a.l0:g}")
+    coarse = refine_rows(COARSER[a.l0])
+    if not coarse:
+        raise SystemExit(f"confirm: needs the refine step at l0 = {COARSER[a.l0]:g} first")
+    cells, _ = cells_of([], ALL_LENGTHS)
+    os.makedirs(a.work, exist_ok=True)
+    rows: list[dict] = []
+    run_cells(a, cells, confirm_cells(cells, coarse), 0, "confirm", rows, OUT / f"confirm_l0_{a.l0:g}.csv")
+
+
+def refine_search(cells, data, coarse: float, l0: float, evaluate, fine: list, path=None) -> list[dict]:
+    """The refine rounds (the docstring's rules) at level l0 over ``cells`` (C, 2): data {l0: rows}
+    of the coarser levels, coarse the one whose answer is round 0; evaluate(cell indices, round)
+    runs those cells at l0 and appends their rows to ``fine``.  Returns the trace (one dict a
+    round), also written to ``path`` (JSON) after every round."""
+    from mpsjax import surrogate
+
+    nl = len(ALL_LENGTHS)
+    bounds = [(float(HEIGHTS[0]), float(HEIGHTS[-1])), (float(ALL_LENGTHS[0]), float(ALL_LENGTHS[-1]))]
+    evaluate(first_cells(cells, data[coarse], ALL_LENGTHS), 0)
+    trace, rnd = [], 0
+    while True:
+        run = np.zeros(len(cells), bool)
+        run[[cell_index(cells, r) for r in fine]] = True
+        s = level_fit(cells, {**data, l0: fine}, OPT_SPEC, bounds)
+        mu, sd = surrogate.predict(s, cells, l0)
+        p_min = surrogate.minimiser_probability(s, cells, l0, seed=rnd)
+        best = int(np.flatnonzero(run)[np.argmin(mu[run])])
+        missing = [c for c in neighbours(best, nl) if not run[c]]
+        p_unrun = float(p_min[~run].sum())
+        stop = (p_unrun < SUR_STOP and not missing) or run.all() or rnd >= REFINE_ROUNDS
+        trace.append({"round": rnd, "members": len(fine), "cells_run": int(run.sum()), "best": cells[best].tolist(),
+                      "best_mean": float(mu[best]), "best_sd": float(sd[best]), "p_minimiser_not_run": p_unrun,
+                      "most_probable_not_run": cells[int(np.flatnonzero(~run)[np.argmax(p_min[~run])])].tolist() if (~run).any() else None,
+                      "missing_neighbours": len(missing), "stop": bool(stop),
+                      "why": ("stop rule" if p_unrun < SUR_STOP and not missing else "every cell run" if run.all()
+                              else "round budget" if rnd >= REFINE_ROUNDS else ""),
+                      "hyper": s.hyper})
+        print(f"refine l0 {l0:g} after round {rnd}: {len(fine)} members, best {cells[best].tolist()} "
+              f"({mu[best]:.0f} +- {sd[best]:.0f} Pa), P(minimiser not run) {p_unrun:.3f}, missing neighbours {len(missing)}", flush=True)
+        if path is not None:
+            with open(path, "w") as fh:
+                json.dump({"l0": l0, "coarser": coarse, "seeds": list(REFINE_SEEDS), "max_rounds": REFINE_ROUNDS,
+                           "stop_p_unrun": SUR_STOP, "cells_per_round": SUR_Q, "trace": trace}, fh, indent=1)
+        if stop:
+            return trace
+        nxt = next_cells(s, cells, l0, run, missing, p_min, 1000 + rnd)
+        rnd += 1
+        evaluate(sorted(nxt), rnd)
 
 
 def cmd_replay_check(a) -> None:
@@ -505,6 +697,142 @@ def live_section(l0: float) -> list[str]:
             "", _common.markdown_table(tr), ""]
 
 
+def batch_walls(rows) -> dict:
+    """Wall time (s) of each batched call among grid or refine member rows (one call per plate
+    length, and per round for refine): {(round, plate build, length): s}."""
+    return {(r.get("round", 0), r["plate_base_m"], r["length"]): r["chunk_wall_s"] for r in rows}
+
+
+def refine_section(l0: float) -> list[str]:
+    """The refine step's level: its rounds, the answer per objective over the cells it ran, the
+    surrogate's view of the cells it did not, what holds at both levels, and its cost."""
+    from mpsjax import search, surrogate
+
+    jpath = OUT / f"refine_l0_{l0:g}.json"
+    if not jpath.exists():
+        return []
+    res = json.load(open(jpath))
+    coarse = res["coarser"]
+    fine = [{**r, "l0": l0} for r in refine_rows(l0)]
+    data = {lv: level_rows(lv) for lv in sorted(LEVEL, reverse=True) if lv >= coarse}
+    cells, _ = cells_of([], ALL_LENGTHS)
+    bounds = [(float(HEIGHTS[0]), float(HEIGHTS[-1])), (float(ALL_LENGTHS[0]), float(ALL_LENGTHS[-1]))]
+    run = np.zeros(len(cells), bool)
+    run[[cell_index(cells, r) for r in fine]] = True
+    fw = batch_walls(fine)
+    cw = batch_walls(data[coarse])
+    fine_per, coarse_per = sum(fw.values()) / len(fine), sum(cw.values()) / len(data[coarse])  # s per member-run
+    tr = [{"round": t["round"], "member-runs": t["members"], "cells run": t["cells_run"],
+           "declared best (h, L), m": f"({t['best'][0]:.3f}, {t['best'][1]:.2f})",
+           "its posterior mean, Pa": f"{t['best_mean']:.0f} +- {t['best_sd']:.0f}",
+           "P(minimiser not run)": f"{t['p_minimiser_not_run']:.3f}",
+           "most probable cell not run": "-" if not t["most_probable_not_run"] else f"({t['most_probable_not_run'][0]:.3f}, {t['most_probable_not_run'][1]:.2f})",
+           "missing neighbours": t["missing_neighbours"], "stop": t["why"] or "-"} for t in res["trace"]]
+    lines = [f"# The next level: l0 = {l0:g} (refine)", "",
+             f"`python experiments/design_2d.py refine --l0 {l0:g}` (rules in the script's docstring, written before running): "
+             f"round 0 runs the l0 = {coarse:g} answer for {OPT_SPEC} (its cells not ruled out and its best's 4-neighbours), later rounds "
+             f"what the surrogate over (height, length, ln l0), fitted to every level run, asks for at l0 = {l0:g}. "
+             f"{len(fine)} member-runs (seeds {', '.join(map(str, res['seeds']))}, {int(run.sum())} cells, "
+             f"{sum(r['status'] != 'ok' for r in fine)} not ok) in {sum(fw.values()):.0f} s ({len(fw)} batched calls, one per plate length "
+             f"and round, each length its own build, a fresh Problem each; 2 cores, as run: docs/design.md says what ran beside): {fine_per:.0f} s per member-run, "
+             f"against {coarse_per:.0f} s at l0 = {coarse:g}.", "", _common.markdown_table(tr), ""]
+    both = []
+    for spec in SPECS:
+        g = grid_answer(fine, spec, ALL_LENGTHS)
+        gc = grid_answer(data[coarse], spec, ALL_LENGTHS)
+        sfit = level_fit(cells, {**data, l0: fine}, spec, bounds)
+        p_min = surrogate.minimiser_probability(sfit, cells, l0, seed=0)
+        i, j = g["best"]
+        ci, cj = gc["best"]
+        nl = len(ALL_LENGTHS)
+        cell = lambda ii, jj: ("-" if not np.isfinite(g["means"][ii, jj]) else  # noqa: E731
+                               f"{g['means'][ii, jj]:.0f}" + (" *" if g["keep"][ii, jj] else ""))
+        table = [{"height, m": f"{h:.3f}", **{f"L = {L:.2f}": cell(ii, jj) for jj, L in enumerate(ALL_LENGTHS)}}
+                 for ii, h in enumerate(HEIGHTS)]
+        nb = []
+        for name, (ii, jj) in (("lower", (i - 1, j)), ("higher", (i + 1, j)), ("shorter", (i, j - 1)), ("longer", (i, j + 1))):
+            if not (0 <= ii < len(HEIGHTS) and 0 <= jj < nl):
+                nb.append(f"{name}: on the bound")
+            elif not np.isfinite(g["means"][ii, jj]):
+                nb.append(f"{name}: not run")
+            else:
+                d = g["means"][ii, jj] - g["means"][i, j]
+                se = g["std"] * math.sqrt(1 / g["counts"][i, j] + 1 / g["counts"][ii, jj])
+                nb.append(f"{name}: {d:+.0f} Pa (z {d / se:+.1f})")
+        mp = int(np.flatnonzero(~run)[np.argmax(p_min[~run])]) if (~run).any() else None
+        lines += [f"## {spec} at l0 = {l0:g}", "",
+                  f"Best cell run: height {HEIGHTS[i]:.3f} m, length {ALL_LENGTHS[j]:.2f} m, {g['means'][i, j]:.0f} +- {g['half'][i, j]:.0f} Pa "
+                  f"(95 %, {int(g['counts'][i, j])} seeds; pooled std {g['std']:.0f} Pa on {g['dof']} dof). Not ruled out among the cells run "
+                  f"(marked *): {int(g['keep'].sum())} of {int(run.sum())}. Its neighbours: {'; '.join(nb)}. The surrogate (every level, "
+                  f"fitted to {spec}): P(the l0 = {l0:g} minimiser is a cell not run) = {float(p_min[~run].sum()):.3f}"
+                  + (f", the most probable of them ({cells[mp][0]:.3f}, {cells[mp][1]:.2f}) at {p_min[mp]:.3f}." if mp is not None else "."),
+                  "", _common.markdown_table(table), ""]
+        m = np.where(np.isfinite(g["means"]), g["means"], np.inf)
+        m[i] = np.inf  # the best's own height row
+        oi, oj = np.unravel_index(int(np.argmin(m)), m.shape)
+        gap = float(m[oi, oj] - g["means"][i, j])
+        shared = run & np.isfinite(gc["means"].ravel())
+        shift = (g["means"].ravel()[shared] / gc["means"].ravel()[shared] - 1) * 100
+        both.append({"objective": spec, f"best at {coarse:g}": f"({HEIGHTS[ci]:.3f}, {ALL_LENGTHS[cj]:.2f})",
+                     f"best at {l0:g}": f"({HEIGHTS[i]:.3f}, {ALL_LENGTHS[j]:.2f})",
+                     f"{coarse:g}'s best not ruled out at {l0:g}": "yes" if g["keep"][ci, cj] else ("not run" if not run[ci * nl + cj] else "no"),
+                     f"{l0:g}'s best not ruled out at {coarse:g}": "yes" if gc["keep"][i, j] else "no",
+                     f"cells run at both: {l0:g} against {coarse:g}, %": f"{np.mean(shift):+.1f} mean [{np.min(shift):+.1f}, {np.max(shift):+.1f}]",
+                     f"best's mean {coarse:g} -> {l0:g}, Pa": f"{np.nanmin(gc['means']):.0f} -> {g['means'][i, j]:.0f}",
+                     f"best at another height, {l0:g}": f"({HEIGHTS[oi]:.3f}, {ALL_LENGTHS[oj]:.2f}): {gap:+.0f} Pa",
+                     "seeds a cell for se <= that gap / 3": search.seeds_needed(g["std"], gap)})
+    n_grid = len(cells) * len(SEEDS)
+    walls = {lv: sum(batch_walls(rows).values()) for lv, rows in data.items() if rows}
+    lines += [f"## What holds at l0 = {coarse:g} and {l0:g}", "", _common.markdown_table(both), "",
+              f"Cost: this level's {len(fine)} member-runs ({sum(fw.values()):.0f} s) on top of the coarser levels' "
+              + ", ".join(f"{len(data[lv])} at l0 = {lv:g} ({w:.0f} s, as run)" for lv, w in walls.items())
+              + f" that the surrogate was fitted to: {len(fine) + sum(walls.values()) / fine_per:.0f} member-runs at this level's "
+              f"pace in all, against {n_grid} for the {len(cells)}-cell grid at l0 = {l0:g} with {len(SEEDS)} seeds "
+              f"(about {n_grid * fine_per:.0f} s at the same pace; a count, not a run). "
+              + ("The search stopped on its round budget, not its rule, so it did not reach the confidence that the grid's "
+                 "count stands for." if res["trace"][-1]["why"] == "round budget" else f"The search stopped: {res['trace'][-1]['why']}."),
+              ""]
+    return lines
+
+
+def confirm_section(l0: float) -> list[str]:
+    """The confirm step at l0: its two cells at every level that ran them, and their order."""
+    from mpsjax import search
+
+    path = OUT / f"confirm_l0_{l0:g}.csv"
+    if not path.exists():
+        return []
+    rows = [{**r, "round": int(r["round"])} for r in committed_rows(path)]
+    coarse = COARSER[l0]
+    cells, _ = cells_of([], ALL_LENGTHS)
+    pick = confirm_cells(cells, refine_rows(coarse))  # the coarser level's best, then its best at another height
+    levels = {0.02: level_rows(0.02), coarse: [{**r, "l0": coarse} for r in refine_rows(coarse)], l0: rows}
+    walls = batch_walls(rows)
+    lines = [f"# The finest level: l0 = {l0:g} (confirm)", "",
+             f"`python experiments/design_2d.py confirm --l0 {l0:g}` (rules in the script's docstring, written before the "
+             f"l0 = {coarse:g} answer was read): the l0 = {coarse:g} members' lowest cell for {OPT_SPEC} and their lowest at "
+             f"another height, seeds {', '.join(map(str, REFINE_SEEDS))}; {len(rows)} member-runs "
+             f"({sum(r['status'] != 'ok' for r in rows)} not ok) in {sum(walls.values()):.0f} s ({len(walls)} batched calls; 2 cores, "
+             f"as run: docs/design.md says what ran beside): {sum(walls.values()) / len(rows):.0f} s per member-run. Means of the two seeds; the difference is the "
+             f"second cell (the other height) minus the first (the l0 = {coarse:g} best), z on the level's pooled std over every cell it ran (at l0 = {l0:g} the two cells only, 2 dof: weak).", ""]
+    for spec in SPECS:
+        out = []
+        for lv, lr in levels.items():
+            sub = [r for r in lr if cell_index(cells, r) in pick and r["status"] == "ok"] if lr else []
+            if {cell_index(cells, r) for r in sub} != set(pick):
+                continue
+            t = search.level_table([{**r, "value": pick.index(cell_index(cells, r))} for r in sub], spec)
+            g = grid_answer(lr, spec, ALL_LENGTHS)  # the level's pooled std over every cell it ran
+            t["pooled_std"], t["dof"] = g["std"], g["dof"]
+            d = t["means"][1] - t["means"][0]
+            se = t["pooled_std"] * math.sqrt(1 / t["counts"][0] + 1 / t["counts"][1])
+            out.append({"l0, m": f"{lv:g}", **{f"({cells[c][0]:.3f}, {cells[c][1]:.2f}), Pa": f"{t['means'][k]:.0f}" for k, c in enumerate(pick)},
+                        "difference, Pa": f"{d:+.0f}", "z": f"{d / se:+.1f}" if se > 0 else "-",
+                        "pooled std, Pa (dof)": f"{t['pooled_std']:.0f} ({t['dof']})"})
+        lines += [f"## {spec}", "", _common.markdown_table(out), ""]
+    return lines
+
+
 def cmd_analyse(a) -> int:
     import matplotlib
 
@@ -512,6 +840,13 @@ def cmd_analyse(a) -> int:
     import matplotlib.pyplot as plt
 
     gpath, opath = OUT / f"grid_l0_{a.l0:g}.csv", OUT / f"optimize_l0_{a.l0:g}.json"
+    if not gpath.exists() and ((OUT / f"refine_l0_{a.l0:g}.json").exists() or (OUT / f"confirm_l0_{a.l0:g}.csv").exists()):
+        text = "\n".join([f"# Two design parameters at l0 = {a.l0:g} (written by `python experiments/design_2d.py analyse --l0 {a.l0:g}`)",
+                          "", "Case 2 (the study form, 10 s, float32); the coarser levels' grids are in README_l0_0.02.md.", ""]
+                         + refine_section(a.l0) + confirm_section(a.l0)) + "\n"
+        (OUT / f"README_l0_{a.l0:g}.md").write_text(text)
+        print(text)
+        return 0
     if not gpath.exists():
         raise SystemExit(f"analyse: no {gpath} (run the grid first)")
     rows_all = committed_rows(gpath)
@@ -594,7 +929,7 @@ def cmd_analyse(a) -> int:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("step", choices=["grid", "optimize", "surrogate", "surrogate_live", "replay_check", "analyse"])
+    ap.add_argument("step", choices=["grid", "optimize", "surrogate", "surrogate_live", "replay_check", "refine", "confirm", "analyse"])
     ap.add_argument("--l0", type=float, default=0.03, choices=sorted(LEVEL), help="particle spacing, m (default %(default)s)")
     ap.add_argument("--progress", action="store_true", help="progress bars on stderr")
     ap.add_argument("--cached-only", action="store_true", help="grid: write the CSV from the lengths already run, run none")
@@ -617,7 +952,8 @@ def main(argv=None) -> int:
     except RuntimeError:
         pass
     _common.setup(x64=False)
-    {"grid": cmd_grid, "optimize": cmd_optimize, "replay_check": cmd_replay_check, "surrogate_live": cmd_surrogate_live}[a.step](a)
+    {"grid": cmd_grid, "optimize": cmd_optimize, "replay_check": cmd_replay_check, "surrogate_live": cmd_surrogate_live,
+     "refine": cmd_refine, "confirm": cmd_confirm}[a.step](a)
     return 0
 
 

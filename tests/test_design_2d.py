@@ -71,3 +71,54 @@ def test_a_live_search_asks_for_exactly_the_cells_it_reads():
     replay = d2.surrogate_search(cells, full, spec, bounds, len(d2.ALL_LENGTHS), 2, truth)
     assert res["trace"] == replay["trace"]  # the same decisions from the same members
     assert 2 * len(asked) == res["stop_members"]
+
+
+def bowl(h, L, h0=0.25, L0=0.42, scale=1.0):
+    """The synthetic objective, Pa: a bowl over (height, length), m, with its minimum at (h0, L0)."""
+    return scale * (3500 + 2.0e5 * (h - h0) ** 2 + 2.0e4 * (L - L0) ** 2)
+
+
+def test_refine_starts_from_the_coarse_answer_and_its_neighbours():
+    rows, spec = synthetic_rows(np.random.default_rng(0))
+    cells, _ = d2.cells_of([], d2.ALL_LENGTHS)
+    first = {tuple(np.round(cells[i], 6)) for i in d2.first_cells(cells, rows, d2.ALL_LENGTHS)}
+    keep = d2.grid_answer(rows, spec, d2.ALL_LENGTHS)["keep"]
+    assert {(0.25, 0.42), (0.225, 0.42), (0.275, 0.42), (0.25, 0.39), (0.25, 0.45)} <= first  # the best and its 4-neighbours
+    assert len(first) == len({*map(tuple, np.argwhere(keep))} | {(1, 6), (3, 6), (2, 5), (2, 7)})  # and the not-ruled-out, no more
+    assert (0.2, 0.24) not in first
+
+
+@pytest.mark.slow  # a few GP fits over two levels, about a minute on 2 cores
+def test_refine_follows_the_fine_level_when_its_minimum_moves():
+    """The coarse level (l0 = 0.02) has its minimum at (0.25, 0.42) m; the fine one (0.014) sits
+    5 % higher with its minimum two lengths shorter, (0.25, 0.36) m, outside round 0's cells: the
+    search must walk there through the declared best's neighbours and stop with them run."""
+    rng = np.random.default_rng(3)
+    coarse, spec = synthetic_rows(rng)
+    cells, _ = d2.cells_of([], d2.ALL_LENGTHS)
+    fine, asked = [], []
+
+    def evaluate(idx, rnd):
+        asked.append(list(idx))
+        for i in idx:
+            h, L = cells[i]
+            fine.extend({"height": float(h), "length": float(L), "seed": s, "status": "ok", "round": rnd,
+                         **{sp: 0.0 for sp in d2.SPECS}, spec: bowl(h, L, L0=0.36, scale=1.05) + rng.normal(0, 20)}
+                        for s in d2.REFINE_SEEDS)
+
+    trace = d2.refine_search(cells, {0.02: coarse}, 0.02, 0.014, evaluate, fine)
+    assert tuple(np.round(trace[-1]["best"], 6)) == (0.25, 0.36), trace[-1]
+    assert trace[-1]["missing_neighbours"] == 0
+    assert len(trace) <= d2.REFINE_ROUNDS + 1
+    assert len({i for a in asked for i in a}) == sum(map(len, asked))  # no cell run twice
+    assert trace[-1]["members"] == len(fine) < 2 * len(cells)  # fewer than the fine grid's member-runs
+
+
+def test_confirm_takes_the_best_cell_and_the_best_of_another_height():
+    cells, _ = d2.cells_of([], d2.ALL_LENGTHS)
+    spec = "combined:P1+P2"
+    run = {(0.25, 0.45): 3700.0, (0.25, 0.42): 3750.0, (0.275, 0.24): 3890.0, (0.275, 0.45): 3920.0, (0.225, 0.45): 4790.0}
+    rows = [{"height": h, "length": L, "seed": s, "status": "ok", **{sp: 0.0 for sp in d2.SPECS}, spec: J + (-1) ** s * 10}
+            for (h, L), J in run.items() for s in (1, 2)]
+    got = [tuple(np.round(cells[i], 6)) for i in d2.confirm_cells(cells, rows)]
+    assert got == [(0.25, 0.45), (0.275, 0.24)]  # not (0.25, 0.42): the same height as the best
