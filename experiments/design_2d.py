@@ -102,6 +102,7 @@ OPT_SPEC = "combined:P1+P2"
 STARTS = [[0.21, 0.35], [0.29, 0.25]]
 PAIRS, ITERS = 4, 2
 BOUNDS = [(float(HEIGHTS[0]), float(HEIGHTS[-1])), (float(LENGTHS[0]), float(LENGTHS[-1]))]
+ALL_BOUNDS = [(float(HEIGHTS[0]), float(HEIGHTS[-1])), (float(ALL_LENGTHS[0]), float(ALL_LENGTHS[-1]))]  # the 40 cells'
 CFL = {"solver.dt": 1.25e-3, "solver.dt_control": "cfl"}  # design_search.py's fine levels
 LEVEL = {0.03: {"solver.dt": 1.5e-3, "baffles.0.thickness": 0.015}, 0.02: {"solver.dt": 1.0e-3, "baffles.0.thickness": 0.014},
          0.014: {**CFL, "baffles.0.thickness": 0.014}, 0.01: {**CFL, "baffles.0.thickness": 0.014}}
@@ -376,8 +377,7 @@ def cmd_surrogate_live(a) -> None:
         n_round[0] += 1
 
     truth = grid_answer(rows, OPT_SPEC, ALL_LENGTHS)
-    bounds = [(float(HEIGHTS[0]), float(HEIGHTS[-1])), (float(ALL_LENGTHS[0]), float(ALL_LENGTHS[-1]))]
-    res = surrogate_search(cells, members, OPT_SPEC, bounds, len(ALL_LENGTHS), LIVE_START, truth, evaluate=evaluate, l0=a.l0)
+    res = surrogate_search(cells, members, OPT_SPEC, ALL_BOUNDS, len(ALL_LENGTHS), LIVE_START, truth, evaluate=evaluate, l0=a.l0)
     calls = {(r["round"], r["plate_base_m"]): r["chunk_wall_s"] for r in done}  # one wall time per batched call
     res["seeds"], res["wall_s"], res["calls"] = list(LIVE_SEEDS), float(sum(calls.values())), len(calls)
     with open(OUT / f"surrogate_live_l0_{a.l0:g}.json", "w") as fh:
@@ -392,6 +392,11 @@ def level_rows(l0: float) -> list[dict]:
     """Every member row at level l0 (m): the grid's (all lengths) and refine's, each with its 'l0'."""
     rows = committed_rows(OUT / f"grid_l0_{l0:g}.csv") + refine_rows(l0)
     return [{**r, "l0": l0} for r in rows]
+
+
+def levels_from(coarse: float) -> dict:
+    """{l0: rows} of every level at or coarser than ``coarse`` (m), coarsest first (level_rows)."""
+    return {lv: level_rows(lv) for lv in sorted(LEVEL, reverse=True) if lv >= coarse}
 
 
 def refine_rows(l0: float) -> list[dict]:
@@ -433,7 +438,7 @@ def cmd_refine(a) -> None:
     if a.l0 not in COARSER:
         raise SystemExit(f"refine: --l0 must be one of {sorted(COARSER)} (a level with a coarser one), got {a.l0:g}")
     coarse = COARSER[a.l0]
-    data = {lv: level_rows(lv) for lv in sorted(LEVEL, reverse=True) if lv >= coarse}  # every coarser level's members
+    data = levels_from(coarse)
     if not has_lengths(committed_rows(OUT / "grid_l0_0.02.csv"), ALL_LENGTHS):
         raise SystemExit("refine: needs the l0 = 0.02 grid over 0.24-0.45 m (grid --l0 0.02, then grid --l0 0.02 --long)")
     cells, _ = cells_of([], ALL_LENGTHS)
@@ -475,11 +480,15 @@ def confirm_cells(cells, rows) -> list[int]:
     """The confirm step's cells (indices into ``cells``): among the cells run in ``rows`` (a
     level's members), the lowest mean of OPT_SPEC, and the lowest at any other height."""
     g = grid_answer(rows, OPT_SPEC, ALL_LENGTHS)
+    return [int(np.ravel_multi_index(c, g["means"].shape)) for c in (g["best"], other_height_best(g))]
+
+
+def other_height_best(g) -> tuple[int, int]:
+    """(height, length) indices of the lowest cell run, among grid_answer ``g``'s, at a height
+    other than its best's."""
     m = np.where(np.isfinite(g["means"]), g["means"], np.inf)
-    i, j = g["best"]
-    other = np.where(np.arange(len(HEIGHTS))[:, None] == i, np.inf, m)
-    oi, oj = np.unravel_index(int(np.argmin(other)), m.shape)
-    return [int(i * len(ALL_LENGTHS) + j), int(oi * len(ALL_LENGTHS) + oj)]
+    m[g["best"][0]] = np.inf
+    return tuple(int(k) for k in np.unravel_index(int(np.argmin(m)), m.shape))
 
 
 def cmd_confirm(a) -> None:
@@ -504,13 +513,12 @@ def refine_search(cells, data, coarse: float, l0: float, evaluate, fine: list, p
     from mpsjax import surrogate
 
     nl = len(ALL_LENGTHS)
-    bounds = [(float(HEIGHTS[0]), float(HEIGHTS[-1])), (float(ALL_LENGTHS[0]), float(ALL_LENGTHS[-1]))]
     evaluate(first_cells(cells, data[coarse], ALL_LENGTHS), 0)
     trace, rnd = [], 0
     while True:
         run = np.zeros(len(cells), bool)
         run[[cell_index(cells, r) for r in fine]] = True
-        s = level_fit(cells, {**data, l0: fine}, OPT_SPEC, bounds)
+        s = level_fit(cells, {**data, l0: fine}, OPT_SPEC, ALL_BOUNDS)
         mu, sd = surrogate.predict(s, cells, l0)
         p_min = surrogate.minimiser_probability(s, cells, l0, seed=rnd)
         best = int(np.flatnonzero(run)[np.argmin(mu[run])])
@@ -714,9 +722,8 @@ def refine_section(l0: float) -> list[str]:
     res = json.load(open(jpath))
     coarse = res["coarser"]
     fine = [{**r, "l0": l0} for r in refine_rows(l0)]
-    data = {lv: level_rows(lv) for lv in sorted(LEVEL, reverse=True) if lv >= coarse}
+    data = levels_from(coarse)
     cells, _ = cells_of([], ALL_LENGTHS)
-    bounds = [(float(HEIGHTS[0]), float(HEIGHTS[-1])), (float(ALL_LENGTHS[0]), float(ALL_LENGTHS[-1]))]
     run = np.zeros(len(cells), bool)
     run[[cell_index(cells, r) for r in fine]] = True
     fw = batch_walls(fine)
@@ -740,7 +747,7 @@ def refine_section(l0: float) -> list[str]:
     for spec in SPECS:
         g = grid_answer(fine, spec, ALL_LENGTHS)
         gc = grid_answer(data[coarse], spec, ALL_LENGTHS)
-        sfit = level_fit(cells, {**data, l0: fine}, spec, bounds)
+        sfit = level_fit(cells, {**data, l0: fine}, spec, ALL_BOUNDS)
         p_min = surrogate.minimiser_probability(sfit, cells, l0, seed=0)
         i, j = g["best"]
         ci, cj = gc["best"]
@@ -767,10 +774,8 @@ def refine_section(l0: float) -> list[str]:
                   f"fitted to {spec}): P(the l0 = {l0:g} minimiser is a cell not run) = {float(p_min[~run].sum()):.3f}"
                   + (f", the most probable of them ({cells[mp][0]:.3f}, {cells[mp][1]:.2f}) at {p_min[mp]:.3f}." if mp is not None else "."),
                   "", _common.markdown_table(table), ""]
-        m = np.where(np.isfinite(g["means"]), g["means"], np.inf)
-        m[i] = np.inf  # the best's own height row
-        oi, oj = np.unravel_index(int(np.argmin(m)), m.shape)
-        gap = float(m[oi, oj] - g["means"][i, j])
+        oi, oj = other_height_best(g)
+        gap = float(g["means"][oi, oj] - g["means"][i, j])
         shared = run & np.isfinite(gc["means"].ravel())
         shift = (g["means"].ravel()[shared] / gc["means"].ravel()[shared] - 1) * 100
         both.append({"objective": spec, f"best at {coarse:g}": f"({HEIGHTS[ci]:.3f}, {ALL_LENGTHS[cj]:.2f})",
@@ -806,7 +811,7 @@ def confirm_section(l0: float) -> list[str]:
     coarse = COARSER[l0]
     cells, _ = cells_of([], ALL_LENGTHS)
     pick = confirm_cells(cells, refine_rows(coarse))  # the coarser level's best, then its best at another height
-    levels = {0.02: level_rows(0.02), coarse: [{**r, "l0": coarse} for r in refine_rows(coarse)], l0: rows}
+    levels = {**levels_from(coarse), l0: rows}  # a level without both cells is left out
     walls = batch_walls(rows)
     lines = [f"# The finest level: l0 = {l0:g} (confirm)", "",
              f"`python experiments/design_2d.py confirm --l0 {l0:g}` (rules in the script's docstring, written before the "
