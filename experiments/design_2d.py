@@ -67,7 +67,9 @@ Chosen before running:
   answer was read; what one session's remaining budget buys, about 20 minutes): two cells of the
   l0 = 0.014 members, its lowest mean of combined:P1+P2 and its lowest at any other height (the
   other basin), seeds 1 and 2, the 0.014 level's scene at l0 = 0.01; it says whether the two
-  keep their order, not where the 0.01 minimum lies.
+  keep their order, not where the 0.01 minimum lies.  `confirm --l0 0.01 --more` (written after
+  the two seeds read a tie, 3,826 / 3,828 Pa, with a pooled std on 2 dof): seeds 3 and 4 for the
+  same two cells, what the session's remaining 20 minutes buy (6 dof).
 
 The grid's answer per objective: the best cell's mean with a 95 % interval (Student's t on the
 pooled std over seeds) and the cells not ruled out (interval's lower end at or below the best's
@@ -386,6 +388,7 @@ def cmd_surrogate_live(a) -> None:
 
 
 REFINE_SEEDS, REFINE_ROUNDS = (1, 2), 3  # refine: realisations, and rounds after the first at most
+CONFIRM_MORE_SEEDS = (3, 4)  # confirm --more: two more realisations of the same two cells
 
 
 def level_rows(l0: float) -> list[dict]:
@@ -453,8 +456,8 @@ def cmd_refine(a) -> None:
     refine_search(cells, data, coarse, a.l0, evaluate, fine, OUT / f"refine_l0_{a.l0:g}.json")
 
 
-def run_cells(a, cells, idx, rnd: int, tag: str, rows: list, csv_path) -> None:
-    """Run cells ``idx`` (indices into ``cells``) at --l0 with REFINE_SEEDS, one batch per plate
+def run_cells(a, cells, idx, rnd: int, tag: str, rows: list, csv_path, seeds=REFINE_SEEDS) -> None:
+    """Run cells ``idx`` (indices into ``cells``) at --l0 with ``seeds``, one batch per plate
     length (each length its own config plate, a fresh Problem), cached in --work as
     <tag>_l0_<l0>_r<rnd>_L<length>.json; append their rows (with 'round') to ``rows`` and write
     them all to ``csv_path`` after each batch."""
@@ -468,7 +471,7 @@ def run_cells(a, cells, idx, rnd: int, tag: str, rows: list, csv_path) -> None:
         else:
             cfg = scene(a.l0, L)
             objs = [objectives.parse(cfg, sp) for sp in SPECS]
-            rws = np.array([[*cells[i], sd] for i in mine for sd in REFINE_SEEDS])
+            rws = np.array([[*cells[i], sd] for i in mine for sd in seeds])
             part = run_chunk({"prob": problem.build(cfg)}, KEYS, objs, rws, L, cache, a.progress)
         rows.extend({**r, "round": rnd} for r in part)
         _common.write_csv(rows, csv_path)
@@ -493,7 +496,7 @@ def other_height_best(g) -> tuple[int, int]:
 
 def cmd_confirm(a) -> None:
     """The finest level's check (the docstring's rules): the coarser level's best cell for
-    OPT_SPEC and its best at another height, seeds 1 and 2, at --l0."""
+    OPT_SPEC and its best at another height, seeds 1 and 2 (and 3, 4 with --more), at --l0."""
     if a.l0 not in COARSER:
         raise SystemExit(f"confirm: --l0 must be one of {sorted(COARSER)} (a level with a coarser one), got {a.l0:g}")
     coarse = refine_rows(COARSER[a.l0])
@@ -502,7 +505,10 @@ def cmd_confirm(a) -> None:
     cells, _ = cells_of([], ALL_LENGTHS)
     os.makedirs(a.work, exist_ok=True)
     rows: list[dict] = []
-    run_cells(a, cells, confirm_cells(cells, coarse), 0, "confirm", rows, OUT / f"confirm_l0_{a.l0:g}.csv")
+    pick = confirm_cells(cells, coarse)
+    run_cells(a, cells, pick, 0, "confirm", rows, OUT / f"confirm_l0_{a.l0:g}.csv")
+    if a.more:  # round 1: the same cells, CONFIRM_MORE_SEEDS
+        run_cells(a, cells, pick, 1, "confirm", rows, OUT / f"confirm_l0_{a.l0:g}.csv", seeds=CONFIRM_MORE_SEEDS)
 
 
 def refine_search(cells, data, coarse: float, l0: float, evaluate, fine: list, path=None) -> list[dict]:
@@ -814,12 +820,14 @@ def confirm_section(l0: float) -> list[str]:
     levels = {**levels_from(coarse), l0: rows}  # a level without both cells is left out
     walls = batch_walls(rows)
     lines = [f"# The finest level: l0 = {l0:g} (confirm)", "",
-             f"`python experiments/design_2d.py confirm --l0 {l0:g}` (rules in the script's docstring, written before the "
-             f"l0 = {coarse:g} answer was read): the l0 = {coarse:g} members' lowest cell for {OPT_SPEC} and their lowest at "
-             f"another height, seeds {', '.join(map(str, REFINE_SEEDS))}; {len(rows)} member-runs "
+             f"`python experiments/design_2d.py confirm --l0 {l0:g}" + (" --more" if any(r["round"] for r in rows) else "")
+             + f"` (rules in the script's docstring: the cells chosen before the l0 = {coarse:g} answer was read"
+             + (f", seeds {', '.join(map(str, CONFIRM_MORE_SEEDS))} added after the first two tied" if any(r["round"] for r in rows) else "")
+             + f"): the l0 = {coarse:g} members' lowest cell for {OPT_SPEC} and their lowest at "
+             f"another height, seeds {', '.join(map(str, sorted({r['seed'] for r in rows})))}; {len(rows)} member-runs "
              f"({sum(r['status'] != 'ok' for r in rows)} not ok) in {sum(walls.values()):.0f} s ({len(walls)} batched calls; 2 cores, "
-             f"as run: docs/design.md says what ran beside): {sum(walls.values()) / len(rows):.0f} s per member-run. Means of the two seeds; the difference is the "
-             f"second cell (the other height) minus the first (the l0 = {coarse:g} best), z on the level's pooled std over every cell it ran (at l0 = {l0:g} the two cells only, 2 dof: weak).", ""]
+             f"as run: docs/design.md says what ran beside): {sum(walls.values()) / len(rows):.0f} s per member-run. Means over each level's seeds; the difference is the "
+             f"second cell (the other height) minus the first (the l0 = {coarse:g} best), z on the level's pooled std over every cell it ran (at l0 = {l0:g} the two cells only: few dof).", ""]
     for spec in SPECS:
         out = []
         for lv, lr in levels.items():
@@ -940,6 +948,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cached-only", action="store_true", help="grid: write the CSV from the lengths already run, run none")
     ap.add_argument("--grid", choices=["0.24-0.36", "0.24-0.45"], help="surrogate: replay over this grid only (m of length)")
     ap.add_argument("--long", action="store_true", help="grid: the long plates (0.39-0.45 m) and the stretch check")
+    ap.add_argument("--more", action="store_true", help="confirm: seeds 3 and 4 too, for the same two cells")
     _common.add_common_args(ap, work=_common.ROOT / "runs" / "design_2d")
     a = ap.parse_args(argv)
     if a.step == "analyse":
