@@ -393,7 +393,7 @@ CONFIRM_MORE_SEEDS = (3, 4)  # confirm --more: two more realisations of the same
 
 def level_rows(l0: float) -> list[dict]:
     """Every member row at level l0 (m): the grid's (all lengths) and refine's, each with its 'l0'."""
-    rows = committed_rows(OUT / f"grid_l0_{l0:g}.csv") + refine_rows(l0)
+    rows = committed_rows(OUT / f"grid_l0_{l0:g}.csv") + step_rows("refine", l0)
     return [{**r, "l0": l0} for r in rows]
 
 
@@ -402,9 +402,10 @@ def levels_from(coarse: float) -> dict:
     return {lv: level_rows(lv) for lv in sorted(LEVEL, reverse=True) if lv >= coarse}
 
 
-def refine_rows(l0: float) -> list[dict]:
-    """The refine step's committed member rows at l0 (numbers as floats); [] if none."""
-    return [{**r, "round": int(r["round"])} for r in committed_rows(OUT / f"refine_l0_{l0:g}.csv")]
+def step_rows(tag: str, l0: float) -> list[dict]:
+    """The committed member rows of step ``tag`` ('refine' or 'confirm') at l0 (numbers as
+    floats, 'round' an int); [] if none."""
+    return [{**r, "round": int(r["round"])} for r in committed_rows(OUT / f"{tag}_l0_{l0:g}.csv")]
 
 
 def first_cells(cells, rows, lengths) -> list[int]:
@@ -442,7 +443,7 @@ def cmd_refine(a) -> None:
         raise SystemExit(f"refine: --l0 must be one of {sorted(COARSER)} (a level with a coarser one), got {a.l0:g}")
     coarse = COARSER[a.l0]
     data = levels_from(coarse)
-    if not has_lengths(committed_rows(OUT / "grid_l0_0.02.csv"), ALL_LENGTHS):
+    if not has_lengths(data.get(0.02, []), ALL_LENGTHS):
         raise SystemExit("refine: needs the l0 = 0.02 grid over 0.24-0.45 m (grid --l0 0.02, then grid --l0 0.02 --long)")
     cells, _ = cells_of([], ALL_LENGTHS)
     os.makedirs(a.work, exist_ok=True)
@@ -499,16 +500,16 @@ def cmd_confirm(a) -> None:
     OPT_SPEC and its best at another height, seeds 1 and 2 (and 3, 4 with --more), at --l0."""
     if a.l0 not in COARSER:
         raise SystemExit(f"confirm: --l0 must be one of {sorted(COARSER)} (a level with a coarser one), got {a.l0:g}")
-    coarse = refine_rows(COARSER[a.l0])
+    coarse = step_rows("refine", COARSER[a.l0])
     if not coarse:
         raise SystemExit(f"confirm: needs the refine step at l0 = {COARSER[a.l0]:g} first")
     cells, _ = cells_of([], ALL_LENGTHS)
     os.makedirs(a.work, exist_ok=True)
     rows: list[dict] = []
-    pick = confirm_cells(cells, coarse)
-    run_cells(a, cells, pick, 0, "confirm", rows, OUT / f"confirm_l0_{a.l0:g}.csv")
+    pick, csv_path = confirm_cells(cells, coarse), OUT / f"confirm_l0_{a.l0:g}.csv"
+    run_cells(a, cells, pick, 0, "confirm", rows, csv_path)
     if a.more:  # round 1: the same cells, CONFIRM_MORE_SEEDS
-        run_cells(a, cells, pick, 1, "confirm", rows, OUT / f"confirm_l0_{a.l0:g}.csv", seeds=CONFIRM_MORE_SEEDS)
+        run_cells(a, cells, pick, 1, "confirm", rows, csv_path, seeds=CONFIRM_MORE_SEEDS)
 
 
 def refine_search(cells, data, coarse: float, l0: float, evaluate, fine: list, path=None) -> list[dict]:
@@ -727,7 +728,7 @@ def refine_section(l0: float) -> list[str]:
         return []
     res = json.load(open(jpath))
     coarse = res["coarser"]
-    fine = [{**r, "l0": l0} for r in refine_rows(l0)]
+    fine = [{**r, "l0": l0} for r in step_rows("refine", l0)]
     data = levels_from(coarse)
     cells, _ = cells_of([], ALL_LENGTHS)
     run = np.zeros(len(cells), bool)
@@ -808,21 +809,19 @@ def refine_section(l0: float) -> list[str]:
 
 def confirm_section(l0: float) -> list[str]:
     """The confirm step at l0: its two cells at every level that ran them, and their order."""
-    from mpsjax import search
-
-    path = OUT / f"confirm_l0_{l0:g}.csv"
-    if not path.exists():
+    rows = step_rows("confirm", l0)
+    if not rows:
         return []
-    rows = [{**r, "round": int(r["round"])} for r in committed_rows(path)]
+    more = any(r["round"] for r in rows)  # --more ran
     coarse = COARSER[l0]
     cells, _ = cells_of([], ALL_LENGTHS)
-    pick = confirm_cells(cells, refine_rows(coarse))  # the coarser level's best, then its best at another height
+    pick = confirm_cells(cells, step_rows("refine", coarse))  # the coarser level's best, then its best at another height
     levels = {**levels_from(coarse), l0: rows}  # a level without both cells is left out
     walls = batch_walls(rows)
     lines = [f"# The finest level: l0 = {l0:g} (confirm)", "",
-             f"`python experiments/design_2d.py confirm --l0 {l0:g}" + (" --more" if any(r["round"] for r in rows) else "")
+             f"`python experiments/design_2d.py confirm --l0 {l0:g}" + (" --more" if more else "")
              + f"` (rules in the script's docstring: the cells chosen before the l0 = {coarse:g} answer was read"
-             + (f", seeds {', '.join(map(str, CONFIRM_MORE_SEEDS))} added after the first two tied" if any(r["round"] for r in rows) else "")
+             + (f", seeds {', '.join(map(str, CONFIRM_MORE_SEEDS))} added after the first two tied" if more else "")
              + f"): the l0 = {coarse:g} members' lowest cell for {OPT_SPEC} and their lowest at "
              f"another height, seeds {', '.join(map(str, sorted({r['seed'] for r in rows})))}; {len(rows)} member-runs "
              f"({sum(r['status'] != 'ok' for r in rows)} not ok) in {sum(walls.values()):.0f} s ({len(walls)} batched calls; 2 cores, "
@@ -834,14 +833,13 @@ def confirm_section(l0: float) -> list[str]:
             sub = [r for r in lr if cell_index(cells, r) in pick and r["status"] == "ok"] if lr else []
             if {cell_index(cells, r) for r in sub} != set(pick):
                 continue
-            t = search.level_table([{**r, "value": pick.index(cell_index(cells, r))} for r in sub], spec)
-            g = grid_answer(lr, spec, ALL_LENGTHS)  # the level's pooled std over every cell it ran
-            t["pooled_std"], t["dof"] = g["std"], g["dof"]
-            d = t["means"][1] - t["means"][0]
-            se = t["pooled_std"] * math.sqrt(1 / t["counts"][0] + 1 / t["counts"][1])
-            out.append({"l0, m": f"{lv:g}", **{f"({cells[c][0]:.3f}, {cells[c][1]:.2f}), Pa": f"{t['means'][k]:.0f}" for k, c in enumerate(pick)},
+            g = grid_answer(lr, spec, ALL_LENGTHS)  # the two cells' means and the level's pooled std over every cell it ran
+            means, counts = g["means"].ravel()[pick], g["counts"].ravel()[pick]
+            d = means[1] - means[0]
+            se = g["std"] * math.sqrt(1 / counts[0] + 1 / counts[1])
+            out.append({"l0, m": f"{lv:g}", **{f"({cells[c][0]:.3f}, {cells[c][1]:.2f}), Pa": f"{means[k]:.0f}" for k, c in enumerate(pick)},
                         "difference, Pa": f"{d:+.0f}", "z": f"{d / se:+.1f}" if se > 0 else "-",
-                        "pooled std, Pa (dof)": f"{t['pooled_std']:.0f} ({t['dof']})"})
+                        "pooled std, Pa (dof)": f"{g['std']:.0f} ({g['dof']})"})
         lines += [f"## {spec}", "", _common.markdown_table(out), ""]
     return lines
 
