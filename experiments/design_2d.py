@@ -809,6 +809,8 @@ def refine_section(l0: float) -> list[str]:
 
 def confirm_section(l0: float) -> list[str]:
     """The confirm step at l0: its two cells at every level that ran them, and their order."""
+    from mpsjax import search
+
     rows = step_rows("confirm", l0)
     if not rows:
         return []
@@ -839,7 +841,8 @@ def confirm_section(l0: float) -> list[str]:
             se = g["std"] * math.sqrt(1 / counts[0] + 1 / counts[1])
             out.append({"l0, m": f"{lv:g}", **{f"({cells[c][0]:.3f}, {cells[c][1]:.2f}), Pa": f"{means[k]:.0f}" for k, c in enumerate(pick)},
                         "difference, Pa": f"{d:+.0f}", "z": f"{d / se:+.1f}" if se > 0 else "-",
-                        "pooled std, Pa (dof)": f"{g['std']:.0f} ({g['dof']})"})
+                        "pooled std, Pa (dof)": f"{g['std']:.0f} ({g['dof']})",
+                        "seeds a cell for se <= the difference / 3": search.seeds_needed(g["std"], abs(d))})
         lines += [f"## {spec}", "", _common.markdown_table(out), ""]
     return lines
 
