@@ -90,6 +90,7 @@ SECTIONS: dict[str, dict[str, F]] = {
         "gradient_correction": F("bool", True, "multiply the gradient by the corrective matrix (exact for linear fields)"),
         "wall_pressure_in_gradient": F("str", "excluded", "wall particles' pressure in the fluid gradient: solved, zero, excluded, or 'repulsive' (solved, pair term max(P_j - P_i, 0))", choices=("solved", "zero", "excluded", "repulsive")),
         "surface_pressure": F("str", "zero", "Dirichlet pressure of free-surface fluid particles, Pa: 'zero', or 'hydrostatic' rho g (l0/2) n_z (n the outward surface normal)", choices=("zero", "hydrostatic")),
+        "laplacian": F("str", "standard", "pressure equation's Laplacian: 'standard' 2D/(n0 lambda) sum_j (P_j - P_i) W(r_ij, re_lap), or 'hl', the higher-order Laplacian of Khayyer & Gotoh (2010), weight W'' + (D - 3) W'/r of the same kernel and radius, scaled to be exact for |x|^2 on the lattice", choices=("standard", "hl")),
         "laplacian_empty": F("str", "zero", "pressure Laplacian of a fluid particle whose support the free surface cuts: 'ignore' the empty space, or count it as P = 0 ('zero')", choices=("ignore", "zero")),
         "clamp_negative": F("bool", True, "set negative pressures to zero after the solve"),
         "compressibility": _num("float", 0.0, "alpha, Pa^-1: adds rho*alpha/dt^2 to the diagonal (0: incompressible)", lo=0.0, hi=1e-6),

@@ -24,6 +24,23 @@ def weight_derivative(r, re):
     return jnp.where(r < re, -0.85 * re / (0.85 * r + 0.15 * re) ** 2, 0.0)
 
 
+def hl_weight(r, re, dim: int):
+    """Weight of the higher-order Laplacian (Khayyer & Gotoh 2010; 3-D 2012) for the package's
+    kernel: W''(r) + (dim - 3) W'(r) / r inside re, 0 beyond, 1/m^2.  r: distances, m (> 0);
+    re: radius, m.  (For W = re/r - 1 it is (5 - dim) re / r^3, the paper's form.)"""
+    q = 0.85 * r + 0.15 * re
+    d2 = 2.0 * 0.85**2 * re / q**3
+    d1 = -0.85 * re / q**2
+    return jnp.where(r < re, d2 + (dim - 3) * d1 / r, 0.0)
+
+
+def hl_weight_np(r, re, dim: int):
+    """NumPy twin of :func:`hl_weight` (r > 0)."""
+    r = np.asarray(r, dtype=float)
+    q = 0.85 * r + 0.15 * re
+    return np.where(r < re, 2.0 * 0.85**2 * re / q**3 + (dim - 3) * (-0.85 * re / q**2) / r, 0.0)
+
+
 def weight_np(r, re):
     """NumPy twin of :func:`weight` for host-side set-up."""
     r = np.asarray(r, dtype=float)
@@ -35,7 +52,10 @@ class Reference(NamedTuple):
 
     n0_nd: number density at re_nd; n0_lap: number density at re_lap; lam: lambda of re_lap, m^2;
     f0: |F| of a particle on the flat free surface of a half-space lattice (re_nd), unitless;
-    lap_coef: 2D / (n0_lap * lam), 1/m^2.
+    lap_coef: 2D / (n0_lap * lam), 1/m^2;
+    n0_hl: sum of :func:`hl_weight` over the lattice at re_lap, 1/m^2; hl_coef: 2D / sum(r^2 hl_weight),
+    unitless, so that the higher-order Laplacian c sum_j (phi_j - phi_i) W_hl is exact for |x|^2 on
+    the lattice, as lap_coef makes the standard one (solver.laplacian = 'hl').
     """
 
     n0_nd: float
@@ -43,6 +63,8 @@ class Reference(NamedTuple):
     lam: float
     f0: float
     lap_coef: float
+    n0_hl: float = 0.0
+    hl_coef: float = 0.0
 
 
 def _offsets(dim: int, reach: int) -> np.ndarray:
@@ -66,7 +88,9 @@ def reference(dim: int, l0: float, re_nd: float, re_lap: float) -> Reference:
     half = off[:, -1] <= 0
     f = (dim / n0_nd) * ((-off[half]) / r[half, None] * w_nd[half, None]).sum(axis=0)
     f0 = float(np.linalg.norm(f))
-    return Reference(n0_nd, n0_lap, lam, f0, 2.0 * dim / (n0_lap * lam))
+    w_hl = hl_weight_np(r, re_lap * l0, dim)
+    return Reference(n0_nd, n0_lap, lam, f0, 2.0 * dim / (n0_lap * lam), float(w_hl.sum()),
+                     float(2.0 * dim / (w_hl * r**2).sum()))
 
 
 def layers_needed(re: float) -> int:

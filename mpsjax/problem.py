@@ -66,7 +66,8 @@ def static_of(cfg: Config, sc: scene_mod.Scene, spec: neighbors.NeighborSpec) ->
     pressure = PressureOptions(
         gradient=s.gradient, gradient_correction=s.gradient_correction, wall_pressure=s.wall_pressure_in_gradient,
         clamp_negative=s.clamp_negative, density_source=s.density_source, laplacian_empty=s.laplacian_empty,
-        cg_tol=s.cg_tol, cg_max_iter=s.cg_max_iter, cg_warm_start=s.cg_warm_start, cg_preconditioner=preconditioner(cfg, sc), source=s.source)
+        cg_tol=s.cg_tol, cg_max_iter=s.cg_max_iter, cg_warm_start=s.cg_warm_start, cg_preconditioner=preconditioner(cfg, sc), source=s.source,
+        laplacian=s.laplacian)
     surface = SurfaceOptions(threshold=s.surface_threshold, nd_beta=s.surface_nd_beta, fluid=s.surface_fluid,
                              wall=s.surface_wall, pressure=s.surface_pressure)
     regulariser = RegulariserOptions(

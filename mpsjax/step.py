@@ -32,6 +32,7 @@ from jax import lax
 
 from . import baffles as baffles_mod, motion, multigrid, neighbors, operators as ops, ppe, probes, regularisers as reg
 from . import result as result_mod, surface as fs
+from . import kernels
 from .kernels import Reference
 from .scene import DUMMY, FLUID, INACTIVE, WALL
 
@@ -51,6 +52,7 @@ class PressureOptions(NamedTuple):
     cg_warm_start: bool = True
     cg_preconditioner: str = "jacobi"
     source: str = "mixed"
+    laplacian: str = "standard"
 
 
 class Checks(NamedTuple):
@@ -360,6 +362,10 @@ def pressure_system(st: Static, params: Params, consts: Consts, hood: Neighbourh
     matrix's nonzero columns: Dirichlet surface values moved to the right-hand side, the
     compressibility on the diagonal, the warm start and the preconditioner."""
     ref, pr, po = st.ref, hood.pr, st.pressure
+    coef, n0_lap = ref.lap_coef, ref.n0_lap
+    if po.laplacian == "hl":  # the same pairs, the higher-order Laplacian's weights
+        w_hl = jnp.where(pr.valid, kernels.hl_weight(jnp.sqrt(pr.r2), st.re_lap, st.dim), 0.0).astype(pr.w_lap.dtype)
+        pr, coef, n0_lap = pr._replace(w_lap=w_hl), ref.hl_coef, ref.n0_hl
     rho = params.density
     b = jnp.where(sf.unknown, -src, 0.0)
     fw_j = (hood.fluid_j | hood.wall_j).astype(work_dtype(st))
@@ -367,10 +373,10 @@ def pressure_system(st: Static, params: Params, consts: Consts, hood: Neighbourh
     if p_surf is not None:
         # the known surface values move to the right-hand side of their unknown neighbours
         known = ops.gather(p_surf, pr.j) * fw_j * ~ops.gather(sf.unknown, pr.j)
-        b = b + jnp.where(sf.unknown, ref.lap_coef * jnp.sum(pr.w_lap * known, axis=1), 0.0)
+        b = b + jnp.where(sf.unknown, coef * jnp.sum(pr.w_lap * known, axis=1), 0.0)
     empty_zero = mk.fluid if po.laplacian_empty == "zero" else None
-    off, diag = ppe.operator_weights(pr, sf.unknown, fw_j, ref.lap_coef, rho * params.compressibility / dt**2,
-                                     empty_zero, ref.n0_lap)
+    off, diag = ppe.operator_weights(pr, sf.unknown, fw_j, coef, rho * params.compressibility / dt**2,
+                                     empty_zero, n0_lap)
     x0 = jnp.where(sf.unknown, p_prev, 0.0) if po.cg_warm_start else jnp.zeros_like(p_prev)
     wd = work_dtype(st)  # the solve's dtype (float32 under 'mixed' precision)
     b, x0, off, diag = b.astype(wd), x0.astype(wd), off.astype(wd), diag.astype(wd)

@@ -138,3 +138,21 @@ def test_hydrostatic_3d(tmp_path):
     assert abs(p1 / (RHO_G * (0.15 - 0.015)) - 1) < 0.03, p1
     assert abs(p1 / np.mean(P1[(t > 0.2) & (t < 0.4)]) - 1) < 0.01, p1
     assert s["escaped_particles"] == 0 and s["final_max_speed"] < 0.01, s["final_max_speed"]
+
+
+def test_hydrostatic_2d_higher_order_laplacian(tmp_path):
+    """solver.laplacian = 'hl' (Khayyer & Gotoh 2010) solves the same still water: 0.5 s at
+    l0 = 0.04 (float64), P1 (d = 0.25 m) within 5 % of rho g d (measured -3.2 %, as the standard
+    Laplacian's run beside it, -3.3 %: six particles deep), and the two within 1 % of each other
+    (measured 0.02 %); a broken weight or scale (a factor off in hl_coef) moves P1 by that factor."""
+    out = {}
+    for lap in ("standard", "hl"):
+        cfg = config.load(os.path.join(CONFIGS, "hydrostatic.toml"), {**F64, "l0": 0.04, "run.end_time": 0.5, "run.settle_time": 0.1,
+                                                              "run.snapshot_times": [], "solver.laplacian": lap})
+        s = simulate.run(cfg, str(tmp_path / lap), progress=False)
+        assert s["status"] == "ok"
+        d = read_series(str(tmp_path / lap / "series.csv"))
+        t = np.array(d["time"])
+        out[lap] = float(np.mean(np.array(d["P1"])[t > 0.3]))
+    assert abs(out["hl"] / (RHO_G * 0.25) - 1) < 0.05, out
+    assert abs(out["hl"] / out["standard"] - 1) < 0.01, out
