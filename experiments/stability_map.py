@@ -110,6 +110,9 @@ ROWS = [
     ("fullhyd", "density_source full + surface_pressure hydrostatic", {"solver.density_source": "full", "solver.surface_pressure": "hydrostatic"}),
     ("sumfull", "the study configs' form ((Pj + Pi), uncorrected, wall P solved, Lee's collision) + density_source full",
      {"solver.gradient": "sum", **ORIG_GRAD, "solver.collision_model": "lee", "solver.density_source": "full"}),
+    ("hl", "the higher-order Laplacian (solver.laplacian hl; Khayyer & Gotoh 2010)", {"solver.laplacian": "hl"}),
+    ("hsecshl", "HS + ECS source + the higher-order Laplacian", {"solver.source": "hs_ecs", "solver.laplacian": "hl"}),
+    ("fullhl", "density_source full + the higher-order Laplacian", {"solver.density_source": "full", "solver.laplacian": "hl"}),
     ("hsecsds", "HS + ECS source + DS reach 0.9 l0 in place of DPC", {"solver.source": "hs_ecs", "solver.collision_model": "ds"}),
 ]
 

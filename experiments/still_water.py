@@ -6,9 +6,11 @@ are the probes and the end-wall force to hydrostatics?
 
 Runs configs/hydrostatic.toml (the reference tank, 0.31 m of water, 0.2 s relaxed start; float32
 with cg_tol 1e-6 as bundled, or float64 with cg_tol 1e-8) under each variant (VARIANTS below: one
-change from the package defaults each).  Per run: status; the largest fluid speed at the end and
+change from the package defaults each; the "why still water moves" variants one change from
+`full` each, docs/formulation.md).  Per run: status; the largest fluid speed at the end and
 over the last 0.2 s; the mean of P1 (0.06 m) and P2 (0.25 m) over the last 0.2 s against
-rho g (0.31 - z); the mean left-wall force over the last 0.2 s against rho g h^2 / 2 (h = 0.31 m);
+rho g (0.31 - z) and the mean left-wall force over the last 0.2 s against rho g h^2 / 2
+(h = 0.31 m), g the run's gravity;
 the fluid volume's drift over the run (summary.json's volume.drift, %); the largest speed over the
 second before each of SPEED_MARKS (when still water starts to move).  --reanalyse recomputes
 the cached rows from their run folders.
@@ -61,13 +63,46 @@ VARIANTS = {
     "full_l0": ("density_source full + DPC collision part only (lambda 0)", {"solver.density_source": "full", "solver.dpc_lambda": 0.0}),
     "full_surfhyd": ("density_source full + surface_pressure hydrostatic",
                      {"solver.density_source": "full", "solver.surface_pressure": "hydrostatic"}),
+    # why still water starts to move after 2-3 s (docs/formulation.md, "Why still water moves"):
+    # one change from `full` each
+    "full_noshift": ("density_source full, particle shifting off", {"solver.density_source": "full", "solver.shifting": 0.0}),
+    "full_shift0.01": ("density_source full, shifting 0.01", {"solver.density_source": "full", "solver.shifting": 0.01}),
+    "full_nocorr": ("density_source full, no corrective matrix", {"solver.density_source": "full", "solver.gradient_correction": False}),
+    "full_lee": ("density_source full, Lee's collision in place of DPC", {"solver.density_source": "full", "solver.collision_model": "lee"}),
+    "full_nocollision": ("density_source full, no collision model", {"solver.density_source": "full", "solver.collision": False}),
+    "full_dt5e-4": ("density_source full, dt 5e-4", {"solver.density_source": "full", "solver.dt": 5e-4}),
+    "full_relap3": ("density_source full, re_lap 3", {"solver.density_source": "full", "solver.re_lap": 3.0}),
+    "full0": ("density_source full, gamma 0 (divergence source only)", {"solver.density_source": "full", "solver.gamma": 0.0}),
+    "full0.003": ("density_source full, gamma 0.003", {"solver.density_source": "full", "solver.gamma": 0.003}),
+    "full0.005": ("density_source full, gamma 0.005", {"solver.density_source": "full", "solver.gamma": 0.005}),
+    "full_relap2.1": ("density_source full, re_lap 2.1 (the Laplacian's reach that of the gradient)",
+                      {"solver.density_source": "full", "solver.re_lap": 2.1}),
+    "full_rend3": ("density_source full, re_nd 3 (gradient, divergence and number density reach 3 l0)",
+                   {"solver.density_source": "full", "solver.re_nd": 3.0}),
+    "full_wallsolved": ("density_source full, wall pressure solved in the gradient",
+                        {"solver.density_source": "full", "solver.wall_pressure_in_gradient": "solved"}),
+    "full_lapignore": ("density_source full, laplacian_empty ignore", {"solver.density_source": "full", "solver.laplacian_empty": "ignore"}),
+    "full_hl": ("density_source full, the higher-order Laplacian (solver.laplacian hl)",
+                {"solver.density_source": "full", "solver.laplacian": "hl"}),
+    "default_hl": ("the default with the higher-order Laplacian (solver.laplacian hl)", {"solver.laplacian": "hl"}),
+    "full0.02": ("density_source full, gamma 0.02", {"solver.density_source": "full", "solver.gamma": 0.02}),
+    "full_g0.25": ("density_source full, gravity a quarter (2.45 m/s^2; probes against its rho g d)",
+                   {"solver.density_source": "full", "fluid.gravity": 9.81 / 4}),
+    "full0.003_shift0.001": ("density_source full, gamma 0.003, shifting 0.001",
+                             {"solver.density_source": "full", "solver.gamma": 0.003, "solver.shifting": 0.001}),
+    "full0.003_dt5e-4": ("density_source full, gamma 0.003, dt 5e-4", {"solver.density_source": "full", "solver.gamma": 0.003, "solver.dt": 5e-4}),
+    "default0.003": ("the default (compression-only source) at gamma 0.003", {"solver.gamma": 0.003}),
+    "full0.003_surfhyd": ("density_source full, gamma 0.003 + surface_pressure hydrostatic",
+                          {"solver.density_source": "full", "solver.gamma": 0.003, "solver.surface_pressure": "hydrostatic"}),
 }
-RHO_G, DEPTH, LATE = 1000.0 * 9.81, 0.31, 0.2
+RHO, DEPTH, LATE = 1000.0, 0.31, 0.2
 SPEED_MARKS = (1, 2, 4, 6, 8, 12, 16, 20, 25, 30)  # s
 
 
-def measure(out: str, s: dict) -> dict:
-    """The row of one finished (or stopped) run in out."""
+def measure(out: str, s: dict, g: float = 9.81) -> dict:
+    """The row of one finished (or stopped) run in out; g, m/s^2, the run's gravity (the probes and
+    the wall force are read against rho g d and rho g h^2 / 2)."""
+    rho_g = RHO * g
     d = {k: np.asarray(v) for k, v in read_series(out + "/series.csv").items()}
     t = d["time"]
     row = {"status": s["status"], "t_end": round(float(t[-1]), 3) if t.size else 0.0}
@@ -77,8 +112,8 @@ def measure(out: str, s: dict) -> dict:
     row["final_max_speed_cm_s"] = round(100 * float(d["max_speed"][-1]), 2)
     row["late_max_speed_cm_s"] = round(100 * float(d["max_speed"][late].max()), 2)
     for p, z in (("P1", 0.06), ("P2", 0.25)):
-        row[f"{p}_err_%"] = round(100 * (float(d[p][late].mean()) / (RHO_G * (DEPTH - z)) - 1), 2)
-    row["wall_force_ratio"] = round(float(d["wall_force_left"][late].mean()) / (RHO_G * DEPTH**2 / 2), 4)
+        row[f"{p}_err_%"] = round(100 * (float(d[p][late].mean()) / (rho_g * (DEPTH - z)) - 1), 2)
+    row["wall_force_ratio"] = round(float(d["wall_force_left"][late].mean()) / (rho_g * DEPTH**2 / 2), 4)
     # the largest speed over the second before each mark (how and when still water starts to move)
     half_row = 0.5 * float(t[1] - t[0]) if t.size > 1 else 0.0  # the last row's time is its interval's middle
     marks = [m for m in SPEED_MARKS if m <= t[-1] + half_row + 1e-9]
@@ -109,7 +144,7 @@ def main(argv=None):
         head = {"variant": name, "label": label, "l0": a.l0, "end_time": a.end_time, "precision": a.precision}
         row = _common.run_row(pathlib.Path(out, "still_water.json"), head,
                               lambda: simulate.run(cfg, out, progress=False, overwrite=True),
-                              lambda s: measure(out, s), fresh=a.fresh, reanalyse=a.reanalyse)
+                              lambda s: measure(out, s, cfg.fluid.gravity), fresh=a.fresh, reanalyse=a.reanalyse)
         rows.append(row)
         print(row, flush=True)
     return _common.write_rows(rows, a.out)

@@ -1,0 +1,155 @@
+"""Is the step itself unstable in still water?  The spectrum of one step's Jacobian, per variant.
+
+    python experiments/step_stability.py [--l0 0.02] [--before 1.0] [--only full full0.003 ...]
+                                         [--freeze none|pressure|source] [--set KEY=VALUE ...]
+                                         [--out experiments/results/step_stability.csv]
+
+Still water (configs/hydrostatic.toml, float64, cg_tol 1e-10) under each variant of
+experiments/still_water.py's VARIANTS is run through its relaxed start and then --before s of
+plain steps with mpsjax's own step function (``mpsjax.step.make_step``).  At that state the step
+map z -> z' on the fluid particles' positions and velocities, z = (x, u) of shape (4 N_f,) in
+2-D, is differentiated exactly (``jax.jvp``, one basis direction at a time, batched by
+``lax.map``; the pressure solve's tangent is the adjoint solve of ``lax.custom_linear_solve``, not
+CG unrolled), with the walls, the neighbour list, the free-surface flags, the clamp and the
+collision model's branch held as the state has them.  The eigenvalues of that (4 N_f x 4 N_f)
+Jacobian say what a small disturbance does per step: |lambda| > 1 grows, by |lambda| a step.
+
+Per variant: the spectral radius, the count of eigenvalues above 1 + 1e-6, the e-folding time of
+the largest (dt / ln |lambda|, s), and where its eigenvector lives (the rms depth below the
+still surface and the share of its weight within 2 l0 of the free surface and of a wall).  A step
+with no eigenvalue above 1 does not grow a disturbance of this state by itself: growth seen in a
+run then comes from what the linearisation holds fixed (neighbour changes, the surface flags'
+switching, the collision model's switch) or from a state further from rest.
+
+--freeze takes one stage's response out of the Jacobian, to find which stage feeds a growing
+mode: 'pressure' holds the solved pressure at its value in the state (the disturbance moves the
+particles through a fixed P field: advection, viscosity, the gradient's geometry, shifting);
+'source' holds the pressure equation's right-hand side (its operator still moves with the
+particles).  It wraps mpsjax.step's stage function in ``lax.stop_gradient`` while the Jacobian is
+traced (the value of the step is unchanged; only its derivative loses that path).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+import numpy as np
+
+import _common
+
+_common.setup()
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from mpsjax import config, problem  # noqa: E402
+from mpsjax.scene import FLUID  # noqa: E402
+from mpsjax.step import make_step  # noqa: E402
+
+import contextlib  # noqa: E402
+
+from mpsjax import step as step_mod  # noqa: E402
+
+import still_water  # noqa: E402
+
+FREEZE = {"pressure": "pressure_solve", "source": "source"}  # --freeze: the stage whose output is held
+
+
+@contextlib.contextmanager
+def frozen(stage: str | None):
+    """While active, mpsjax.step's stage function ``FREEZE[stage]`` returns its outputs through
+    ``lax.stop_gradient``: the same values, no derivative along that stage (None: no change)."""
+    if stage in (None, "none"):
+        yield
+        return
+    name = FREEZE[stage]
+    orig = getattr(step_mod, name)
+    setattr(step_mod, name, lambda *a, **k: jax.tree.map(jax.lax.stop_gradient, orig(*a, **k)))
+    try:
+        yield
+    finally:
+        setattr(step_mod, name, orig)
+
+def still_state(cfg, before: float):
+    """(step map f: z (4 N_f,) -> z' (4 N_f,), z0 at the state, the state): cfg's still water after
+    its relaxed start and ``before`` s of plain steps; f is one step of ``mpsjax.step.make_step``
+    on the fluid particles' positions and velocities z = (x, u), everything else as the state has it."""
+    prep = problem.prepare(cfg)
+    st, params, consts, state = prep.static, prep.params, prep.consts, prep.state
+    step = jax.jit(make_step(st))
+    settle = problem.settle_params(cfg, params)
+    for _ in range(int(round(cfg.run.settle_time / cfg.solver.dt))):
+        state, _obs = step(state, settle, consts)
+    for _ in range(int(round(before / cfg.solver.dt))):
+        state, _obs = step(state, params, consts)
+    fl = jnp.asarray(np.flatnonzero(np.asarray(consts.kind) == FLUID))
+    nf, d = fl.size, state.pos.shape[1]
+
+    def f(z):
+        x, u = z[: nf * d].reshape(nf, d), z[nf * d:].reshape(nf, d)
+        s1, _ = make_step(st)(state._replace(pos=state.pos.at[fl].set(x), vel=state.vel.at[fl].set(u)), params, consts)
+        return jnp.concatenate([s1.pos[fl].ravel(), s1.vel[fl].ravel()])
+
+    return f, jnp.concatenate([state.pos[fl].ravel(), state.vel[fl].ravel()]), state._replace(pos=state.pos[fl], vel=state.vel[fl])
+
+
+def step_jacobian(cfg, before: float, batch: int = 64, freeze: str | None = None):
+    """(J (4 N_f, 4 N_f), fluid positions (N_f, 2) m, largest fluid speed at the state, m/s, dt s)
+    of :func:`still_state`'s step map; freeze: a stage of FREEZE whose response J leaves out
+    (module docstring)."""
+    f, z0, fluid = still_state(cfg, before)
+    eye = jnp.eye(z0.size, dtype=z0.dtype)
+    with frozen(freeze):
+        cols = jax.jit(lambda e: jax.lax.map(lambda v: jax.jvp(f, (z0,), (v,))[1], e, batch_size=batch))(eye)
+    speed = float(jnp.max(jnp.linalg.norm(fluid.vel, axis=1)))
+    return np.asarray(cols).T, np.asarray(fluid.pos), speed, cfg.solver.dt
+
+
+def spectrum_row(jac, pos, l0: float, dt: float) -> dict:
+    """The spectral summary of one step Jacobian (see the module docstring)."""
+    lam, vec = np.linalg.eig(jac)
+    mag = np.abs(lam)
+    k = int(np.argmax(mag))
+    nf = pos.shape[0]
+    v = vec[:, k]
+    w = np.abs(v[: 2 * nf]).reshape(nf, 2) ** 2 + np.abs(v[2 * nf:]).reshape(nf, 2) ** 2
+    w = w.sum(1) / w.sum()
+    top = pos[:, 1].max()
+    depth = top - pos[:, 1]
+    near_wall = (pos[:, 0] < pos[:, 0].min() + 2 * l0) | (pos[:, 0] > pos[:, 0].max() - 2 * l0) | \
+                (pos[:, 1] < pos[:, 1].min() + 2 * l0)
+    rho = float(mag[k])
+    return {"fluid": nf, "spectral_radius": round(rho, 7), "above_1": int(np.sum(mag > 1 + 1e-6)),
+            "largest_arg_deg": round(math.degrees(float(np.angle(lam[k]))), 2),
+            "efold_s": round(dt / math.log(rho), 3) if rho > 1 else None,
+            "mode_rms_depth_m": round(float(np.sqrt(np.sum(w * depth**2))), 4),
+            "mode_surface_share": round(float(np.sum(w[depth < 2 * l0])), 3),
+            "mode_wall_share": round(float(np.sum(w[near_wall])), 3)}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    _common.add_common_args(ap, l0=0.02, only=still_water.VARIANTS, out=_common.RESULTS / "step_stability.csv", sets=True)
+    ap.add_argument("--before", type=float, default=1.0, help="plain steps after the relaxed start, s")
+    ap.add_argument("--freeze", choices=("none", *FREEZE), default="none", help="leave one stage's response out of the Jacobian")
+    a = ap.parse_args(argv)
+    rows = []
+    for name, (label, ov) in still_water.VARIANTS.items():
+        if a.only and name not in a.only:
+            continue
+        sets = dict(config.parse_override(x) for x in a.set or [])  # on top of the variant's own change
+        over = {"l0": a.l0, "run.progress": False, "run.snapshot_times": [], "solver.precision": "float64",
+                "solver.cg_tol": 1e-10, **ov, **sets}
+        cfg = config.load(str(_common.CONFIGS / "hydrostatic.toml"), over)
+        jac, pos, speed, dt = step_jacobian(cfg, a.before, freeze=a.freeze)
+        row = {"variant": name, "label": label, "l0": a.l0, "dt": dt, "before_s": a.before,
+               **({"freeze": a.freeze} if a.freeze != "none" else {}),
+               **({"set": " ".join(a.set)} if a.set else {}),
+               "state_max_speed_cm_s": round(100 * speed, 3), **spectrum_row(jac, pos, a.l0, dt)}
+        rows.append(row)
+        print(row, flush=True)
+    return _common.write_rows(rows, a.out)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
