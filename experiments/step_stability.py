@@ -31,6 +31,7 @@ traced (the value of the step is unchanged; only its derivative loses that path)
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 
@@ -42,13 +43,8 @@ _common.setup()
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from mpsjax import config, problem  # noqa: E402
+from mpsjax import config, problem, step as step_mod  # noqa: E402
 from mpsjax.scene import FLUID  # noqa: E402
-from mpsjax.step import make_step  # noqa: E402
-
-import contextlib  # noqa: E402
-
-from mpsjax import step as step_mod  # noqa: E402
 
 import still_water  # noqa: E402
 
@@ -70,13 +66,16 @@ def frozen(stage: str | None):
     finally:
         setattr(step_mod, name, orig)
 
+
 def still_state(cfg, before: float):
     """(step map f: z (4 N_f,) -> z' (4 N_f,), z0 at the state, the state): cfg's still water after
     its relaxed start and ``before`` s of plain steps; f is one step of ``mpsjax.step.make_step``
-    on the fluid particles' positions and velocities z = (x, u), everything else as the state has it."""
+    on the fluid particles' positions and velocities z = (x, u), everything else as the state has it
+    (the returned state carries only the fluid's pos and vel)."""
     prep = problem.prepare(cfg)
     st, params, consts, state = prep.static, prep.params, prep.consts, prep.state
-    step = jax.jit(make_step(st))
+    step_fn = step_mod.make_step(st)  # its stages are looked up when traced, so frozen() reaches them
+    step = jax.jit(step_fn)
     settle = problem.settle_params(cfg, params)
     for _ in range(int(round(cfg.run.settle_time / cfg.solver.dt))):
         state, _obs = step(state, settle, consts)
@@ -87,7 +86,7 @@ def still_state(cfg, before: float):
 
     def f(z):
         x, u = z[: nf * d].reshape(nf, d), z[nf * d:].reshape(nf, d)
-        s1, _ = make_step(st)(state._replace(pos=state.pos.at[fl].set(x), vel=state.vel.at[fl].set(u)), params, consts)
+        s1, _ = step_fn(state._replace(pos=state.pos.at[fl].set(x), vel=state.vel.at[fl].set(u)), params, consts)
         return jnp.concatenate([s1.pos[fl].ravel(), s1.vel[fl].ravel()])
 
     return f, jnp.concatenate([state.pos[fl].ravel(), state.vel[fl].ravel()]), state._replace(pos=state.pos[fl], vel=state.vel[fl])

@@ -24,21 +24,22 @@ def weight_derivative(r, re):
     return jnp.where(r < re, -0.85 * re / (0.85 * r + 0.15 * re) ** 2, 0.0)
 
 
+def _hl(r, re, dim: int, xp):
+    """W''(r) + (dim - 3) W'(r) / r inside re, 0 beyond, in array module xp (jnp or np)."""
+    q = 0.85 * r + 0.15 * re
+    return xp.where(r < re, 2.0 * 0.85**2 * re / q**3 + (dim - 3) * (-0.85 * re / q**2) / r, 0.0)
+
+
 def hl_weight(r, re, dim: int):
     """Weight of the higher-order Laplacian (Khayyer & Gotoh 2010; 3-D 2012) for the package's
     kernel: W''(r) + (dim - 3) W'(r) / r inside re, 0 beyond, 1/m^2.  r: distances, m (> 0);
     re: radius, m.  (For W = re/r - 1 it is (5 - dim) re / r^3, the paper's form.)"""
-    q = 0.85 * r + 0.15 * re
-    d2 = 2.0 * 0.85**2 * re / q**3
-    d1 = -0.85 * re / q**2
-    return jnp.where(r < re, d2 + (dim - 3) * d1 / r, 0.0)
+    return _hl(r, re, dim, jnp)
 
 
 def hl_weight_np(r, re, dim: int):
-    """NumPy twin of :func:`hl_weight` (r > 0)."""
-    r = np.asarray(r, dtype=float)
-    q = 0.85 * r + 0.15 * re
-    return np.where(r < re, 2.0 * 0.85**2 * re / q**3 + (dim - 3) * (-0.85 * re / q**2) / r, 0.0)
+    """NumPy twin of :func:`hl_weight` for host-side set-up (r > 0)."""
+    return _hl(np.asarray(r, dtype=float), re, dim, np)
 
 
 def weight_np(r, re):
@@ -63,8 +64,8 @@ class Reference(NamedTuple):
     lam: float
     f0: float
     lap_coef: float
-    n0_hl: float = 0.0
-    hl_coef: float = 0.0
+    n0_hl: float
+    hl_coef: float
 
 
 def _offsets(dim: int, reach: int) -> np.ndarray:
