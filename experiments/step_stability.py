@@ -1,7 +1,7 @@
 """Is the step itself unstable in still water?  The spectrum of one step's Jacobian, per variant.
 
     python experiments/step_stability.py [--l0 0.02] [--before 1.0] [--only full full0.003 ...]
-                                         [--freeze none|pressure|source] [--set KEY=VALUE ...]
+                                         [--freeze none|pressure|source|gradient|shifting] [--set KEY=VALUE ...]
                                          [--out experiments/results/step_stability.csv]
 
 Still water (configs/hydrostatic.toml, float64, cg_tol 1e-10) under each variant of
@@ -25,7 +25,8 @@ switching, the collision model's switch) or from a state further from rest.
 mode: 'pressure' holds the solved pressure at its value in the state (the disturbance moves the
 particles through a fixed P field: advection, viscosity, the gradient's geometry, shifting);
 'source' holds the pressure equation's right-hand side (its operator still moves with the
-particles).  It wraps mpsjax.step's stage function in ``lax.stop_gradient`` while the Jacobian is
+particles); 'gradient' holds the pressure gradient (the pressure force) at its value, both its
+pressure's response and its geometry's; 'shifting' holds the shifting displacement.  It wraps mpsjax.step's stage function in ``lax.stop_gradient`` while the Jacobian is
 traced (the value of the step is unchanged; only its derivative loses that path).
 """
 from __future__ import annotations
@@ -48,23 +49,26 @@ from mpsjax.scene import FLUID  # noqa: E402
 
 import still_water  # noqa: E402
 
-FREEZE = {"pressure": "pressure_solve", "source": "source"}  # --freeze: the stage whose output is held
+# --freeze: the function whose output is held, as (module, name); mpsjax.step calls each through
+# its module when traced
+FREEZE = {"pressure": (step_mod, "pressure_solve"), "source": (step_mod, "source"),
+          "gradient": (step_mod.ops, "pressure_gradient"), "shifting": (step_mod.reg, "shift")}
 
 
 @contextlib.contextmanager
 def frozen(stage: str | None):
-    """While active, mpsjax.step's stage function ``FREEZE[stage]`` returns its outputs through
-    ``lax.stop_gradient``: the same values, no derivative along that stage (None: no change)."""
+    """While active, the function ``FREEZE[stage]`` returns its outputs through
+    ``lax.stop_gradient``: the same values, no derivative along that path (None: no change)."""
     if stage in (None, "none"):
         yield
         return
-    name = FREEZE[stage]
-    orig = getattr(step_mod, name)
-    setattr(step_mod, name, lambda *a, **k: jax.tree.map(jax.lax.stop_gradient, orig(*a, **k)))
+    mod, name = FREEZE[stage]
+    orig = getattr(mod, name)
+    setattr(mod, name, lambda *a, **k: jax.tree.map(jax.lax.stop_gradient, orig(*a, **k)))
     try:
         yield
     finally:
-        setattr(step_mod, name, orig)
+        setattr(mod, name, orig)
 
 
 def still_state(cfg, before: float):
