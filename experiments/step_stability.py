@@ -26,8 +26,9 @@ mode: 'pressure' holds the solved pressure at its value in the state (the distur
 particles through a fixed P field: advection, viscosity, the gradient's geometry, shifting);
 'source' holds the pressure equation's right-hand side (its operator still moves with the
 particles); 'gradient' holds the pressure gradient (the pressure force) at its value, both its
-pressure's response and its geometry's; 'shifting' holds the shifting displacement.  It wraps mpsjax.step's stage function in ``lax.stop_gradient`` while the Jacobian is
-traced (the value of the step is unchanged; only its derivative loses that path).
+pressure's response and its geometry's; 'shifting' holds the shifting displacement.  It wraps that function (FREEZE) in
+``lax.stop_gradient`` while the Jacobian is traced (the value of the step is unchanged; only its
+derivative loses that path).
 """
 from __future__ import annotations
 
@@ -72,10 +73,10 @@ def frozen(stage: str | None):
 
 
 def still_state(cfg, before: float):
-    """(step map f: z (4 N_f,) -> z' (4 N_f,), z0 at the state, the state): cfg's still water after
-    its relaxed start and ``before`` s of plain steps; f is one step of ``mpsjax.step.make_step``
-    on the fluid particles' positions and velocities z = (x, u), everything else as the state has it
-    (the returned state carries only the fluid's pos and vel)."""
+    """(f, z0): cfg's still water after its relaxed start and ``before`` s of plain steps, as the
+    step map f: z (2 D N_f,) -> z' of one step of ``mpsjax.step.make_step`` on the fluid particles'
+    positions and velocities z = (x, u) (m, m/s; everything else as the state has it), and z0, the
+    state's own z."""
     prep = problem.prepare(cfg)
     st, params, consts, state = prep.static, prep.params, prep.consts, prep.state
     step_fn = step_mod.make_step(st)  # its stages are looked up when traced, so frozen() reaches them
@@ -93,19 +94,16 @@ def still_state(cfg, before: float):
         s1, _ = step_fn(state._replace(pos=state.pos.at[fl].set(x), vel=state.vel.at[fl].set(u)), params, consts)
         return jnp.concatenate([s1.pos[fl].ravel(), s1.vel[fl].ravel()])
 
-    return f, jnp.concatenate([state.pos[fl].ravel(), state.vel[fl].ravel()]), state._replace(pos=state.pos[fl], vel=state.vel[fl])
+    return f, jnp.concatenate([state.pos[fl].ravel(), state.vel[fl].ravel()])
 
 
-def step_jacobian(cfg, before: float, batch: int = 64, freeze: str | None = None):
-    """(J (4 N_f, 4 N_f), fluid positions (N_f, 2) m, largest fluid speed at the state, m/s, dt s)
-    of :func:`still_state`'s step map; freeze: a stage of FREEZE whose response J leaves out
-    (module docstring)."""
-    f, z0, fluid = still_state(cfg, before)
+def jacobian(f, z0, batch: int = 64, freeze: str | None = None) -> np.ndarray:
+    """J = df/dz at z0, (n, n) for z0 of shape (n,): one jvp per basis direction, ``batch`` at a
+    time; freeze: a path of FREEZE whose response J leaves out (module docstring)."""
     eye = jnp.eye(z0.size, dtype=z0.dtype)
     with frozen(freeze):
         cols = jax.jit(lambda e: jax.lax.map(lambda v: jax.jvp(f, (z0,), (v,))[1], e, batch_size=batch))(eye)
-    speed = float(jnp.max(jnp.linalg.norm(fluid.vel, axis=1)))
-    return np.asarray(cols).T, np.asarray(fluid.pos), speed, cfg.solver.dt
+    return np.asarray(cols).T
 
 
 def spectrum_row(jac, pos, l0: float, dt: float) -> dict:
@@ -144,7 +142,10 @@ def main(argv=None):
         over = {"l0": a.l0, "run.progress": False, "run.snapshot_times": [], "solver.precision": "float64",
                 "solver.cg_tol": 1e-10, **ov, **sets}
         cfg = config.load(str(_common.CONFIGS / "hydrostatic.toml"), over)
-        jac, pos, speed, dt = step_jacobian(cfg, a.before, freeze=a.freeze)
+        f, z0 = still_state(cfg, a.before)
+        jac = jacobian(f, z0, freeze=a.freeze)
+        pos, vel = (h.reshape(-1, cfg.dim) for h in np.split(np.asarray(z0), 2))
+        speed, dt = float(np.max(np.linalg.norm(vel, axis=1))), cfg.solver.dt
         row = {"variant": name, "label": label, "l0": a.l0, "dt": dt, "before_s": a.before,
                **({"freeze": a.freeze} if a.freeze != "none" else {}),
                **({"set": " ".join(a.set)} if a.set else {}),

@@ -34,10 +34,10 @@ def test_step_jacobian_matches_central_differences():
 
     cfg = config.load(os.path.join(ROOT, "configs", "hydrostatic.toml"), {"l0": 0.08, "solver.precision": "float64", "solver.cg_tol": 1e-12,
                                                    "run.settle_time": 0.05, "run.snapshot_times": []})
-    jac, pos, speed, dt = step_stability.step_jacobian(cfg, before=0.05, batch=16)
-    nf = pos.shape[0]
+    f, z0 = step_stability.still_state(cfg, before=0.05)
+    jac = step_stability.jacobian(f, z0, batch=16)
+    nf = z0.size // 4
     assert jac.shape == (4 * nf, 4 * nf)
-    f, z0, _ = step_stability.still_state(cfg, before=0.05)  # the same state, rebuilt
     f = jax.jit(f)
     for k, h in ((nf + 1, 1e-7), (3 * nf, 1e-6)):  # a vertical position; a velocity
         e = jnp.zeros_like(z0).at[k].set(h)
