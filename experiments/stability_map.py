@@ -114,6 +114,10 @@ ROWS = [
     ("hsecshl", "HS + ECS source + the higher-order Laplacian", {"solver.source": "hs_ecs", "solver.laplacian": "hl"}),
     ("fullhl", "density_source full + the higher-order Laplacian", {"solver.density_source": "full", "solver.laplacian": "hl"}),
     ("hsecsds", "HS + ECS source + DS reach 0.9 l0 in place of DPC", {"solver.source": "hs_ecs", "solver.collision_model": "ds"}),
+    # the density term on positions only (solver.density_correction position, a second solve)
+    ("fulldcpos", "density_source full, the density term moving positions only", {"solver.density_source": "full", "solver.density_correction": "position"}),
+    ("full0.05dcpos", "density_source full, gamma 0.05, the density term moving positions only",
+     {"solver.density_source": "full", "solver.gamma": 0.05, "solver.density_correction": "position"}),
 ]
 
 

@@ -90,8 +90,10 @@ SECTIONS: dict[str, dict[str, F]] = {
         "gradient_correction": F("bool", True, "multiply the gradient by the corrective matrix (exact for linear fields)"),
         "wall_pressure_in_gradient": F("str", "excluded", "wall particles' pressure in the fluid gradient: solved, zero, excluded, or 'repulsive' (solved, pair term max(P_j - P_i, 0))", choices=("solved", "zero", "excluded", "repulsive")),
         "surface_pressure": F("str", "zero", "Dirichlet pressure of free-surface fluid particles, Pa: 'zero', or 'hydrostatic' rho g (l0/2) n_z (n the outward surface normal)", choices=("zero", "hydrostatic")),
-        "laplacian": F("str", "standard", "pressure equation's Laplacian: 'standard' 2D/(n0 lambda) sum_j (P_j - P_i) W(r_ij, re_lap), or 'hl', the higher-order Laplacian of Khayyer & Gotoh (2010), weight W'' + (D - 3) W'/r of the same kernel and radius, scaled to be exact for |x|^2 on the lattice", choices=("standard", "hl")),
+        "laplacian": F("str", "standard", "pressure equation's Laplacian: 'standard' 2D/(n0 lambda) sum_j (P_j - P_i) W(r_ij, re_lap), or 'hl', the higher-order Laplacian of Khayyer & Gotoh (2010), weight W'' + (D - 3) W'/r of the same kernel and radius, scaled to be exact for |x|^2 on the lattice, or 'projection', the divergence composed with its adjoint gradient over re_nd (an exact projection; the gradient is then (P_j + P_i), uncorrected, over every neighbour)", choices=("standard", "hl", "projection")),
         "laplacian_empty": F("str", "zero", "pressure Laplacian of a fluid particle whose support the free surface cuts: 'ignore' the empty space, or count it as P = 0 ('zero')", choices=("ignore", "zero")),
+        "density_correction": F("str", "velocity", "where the density term's pressure goes: into the velocity and the position ('velocity', one solve) or into the position only ('position', a second solve)", choices=("velocity", "position")),
+        "pressure_split": F("str", "none", "solve for P itself ('none') or for P - rho g . r ('hydrostatic'): gravity is then balanced by the exact gradient of the hydrostatic field, and the pressure equation carries only the rest", choices=("none", "hydrostatic")),
         "clamp_negative": F("bool", True, "set negative pressures to zero after the solve"),
         "compressibility": _num("float", 0.0, "alpha, Pa^-1: adds rho*alpha/dt^2 to the diagonal (0: incompressible)", lo=0.0, hi=1e-6),
         "collision": F("bool", True, "collision (anti-penetration) model for close fluid pairs"),
@@ -104,6 +106,7 @@ SECTIONS: dict[str, dict[str, F]] = {
         "dpc_distance": _num("float", 0.95, "DPC reach, in l0: pairs closer than this interact, with the kernel weight of this radius (collision_model 'dpc')", lo=0.1, hi=1.0),
         "ds_distance": _num("float", 0.9, "DS reach, in l0: pairs closer than this are pushed back to it within one step (collision_model 'ds')", lo=0.1, hi=1.0),
         "shifting": _num("float", 0.002, "particle-shifting coefficient A: dr = -A l0^2 grad C each step (0 disables)", lo=0.0, hi=1.0),
+        "shifting_form": F("str", "sum", "the shifting's concentration gradient: 'sum' (D/n0) sum_j r_ij W / r_ij^2, or 'diff', the gradient of the number density field ((n_j - n_i)/n0 in the pair term)", choices=("sum", "diff")),
         "shifting_max": _num("float", 0.1, "largest shift per step, in l0", lo=0.0, hi=1.0),
         "wall_layers": _num("int", 0, "solid layers solved in the pressure equation (0: as many as re_lap reaches)", lo=0, hi=10),
         "dummy_layers": _num("int", 0, "solid layers outside them, in number density only (0: as many as re_nd reaches)", lo=0, hi=10),
@@ -386,6 +389,16 @@ def _check_consistency(c: Config) -> None:
     if s.collision_model in final_only and s.collision and s.collision_stage != "final":
         raise ConfigError("solver.collision_stage", s.collision_stage, f"must be 'final' with solver.collision_model = "
                           f"'{s.collision_model}' ({final_only[s.collision_model]})")
+    if s.laplacian == "projection" and s.cg_preconditioner == "multigrid":
+        raise ConfigError("solver.cg_preconditioner", s.cg_preconditioner, "must be 'jacobi', 'none' or 'auto' with "
+                          "solver.laplacian = 'projection' (its operator has no assembled matrix for the multigrid)")
+    if s.density_correction == "position":
+        if s.source != "mixed":
+            raise ConfigError("solver.density_correction", s.density_correction, "'position' needs solver.source = "
+                              f"'mixed' (the density term it moves is the mixed source's), not '{s.source}'")
+        if s.laplacian == "projection" or s.pressure_split != "none":
+            raise ConfigError("solver.density_correction", s.density_correction, "'position' is built for the standard "
+                              "and 'hl' Laplacians with solver.pressure_split = 'none' only")
     if s.dt_control == "cfl" and s.cfl_target >= s.cfl_max:
         raise ConfigError("solver.cfl_target", s.cfl_target, f"must be < solver.cfl_max = {s.cfl_max:g} (the failure check)")
     _check_motion(c)

@@ -56,7 +56,10 @@ class Reference(NamedTuple):
     lap_coef: 2D / (n0_lap * lam), 1/m^2;
     n0_hl: sum of :func:`hl_weight` over the lattice at re_lap, 1/m^2; hl_coef: 2D / sum(r^2 hl_weight),
     unitless, so that the higher-order Laplacian c sum_j (phi_j - phi_i) W_hl is exact for |x|^2 on
-    the lattice, as lap_coef makes the standard one (solver.laplacian = 'hl').
+    the lattice, as lap_coef makes the standard one (solver.laplacian = 'hl');
+    proj_coef: D n0_nd / sum_j |W'(r_j)| r_j at re_nd, unitless, so that proj_coef J^T, the
+    constraint gradient of solver.laplacian = 'projection', is exact for a linear field on the
+    lattice.
     """
 
     n0_nd: float
@@ -66,6 +69,7 @@ class Reference(NamedTuple):
     lap_coef: float
     n0_hl: float
     hl_coef: float
+    proj_coef: float
 
 
 def _offsets(dim: int, reach: int) -> np.ndarray:
@@ -90,8 +94,10 @@ def reference(dim: int, l0: float, re_nd: float, re_lap: float) -> Reference:
     f = (dim / n0_nd) * ((-off[half]) / r[half, None] * w_nd[half, None]).sum(axis=0)
     f0 = float(np.linalg.norm(f))
     w_hl = hl_weight_np(r, re_lap * l0, dim)
+    re = re_nd * l0
+    dw = np.where(r < re, 0.85 * re / (0.85 * r + 0.15 * re) ** 2, 0.0)  # |W'|
     return Reference(n0_nd, n0_lap, lam, f0, 2.0 * dim / (n0_lap * lam), float(w_hl.sum()),
-                     float(2.0 * dim / (w_hl * r**2).sum()))
+                     float(2.0 * dim / (w_hl * r**2).sum()), float(dim * n0_nd / (dw * r).sum()))
 
 
 def layers_needed(re: float) -> int:

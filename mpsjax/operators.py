@@ -180,3 +180,27 @@ def pressure_gradient(pr: Pairs, p, mask_j, dim: int, n0: float, form: str, cmat
     if cmat is None:
         return (dim / n0) * v
     return jnp.einsum("nab,nb->na", cmat, v) / n0
+
+
+def constraint_weights(pr: Pairs, re: float, n0: float):
+    """The pair vectors e_ij = W'(r_ij) r_ij / (r_ij n0), 1/m, one (N, K) array per axis (W' the
+    derivative of the kernel of radius re, m): dC_i/dr_j = e_ij and dC_i/dr_i = -sum_j e_ij for the
+    number-density constraint C_i = n_i / n0 - 1 (solver.laplacian = 'projection')."""
+    r = jnp.sqrt(pr.r2)
+    s = jnp.where(pr.valid, weight_derivative(r, re) / (r * n0), 0.0)
+    return tuple(s * c for c in pr.rij)
+
+
+def constraint_rate(pr: Pairs, e, v):
+    """(J v)_i = sum_j (v_j - v_i) . e_ij, 1/s: the rate of C_i = n_i / n0 - 1 when the particles
+    move with v (N, D), m/s (:func:`density_rate` / n0 for e of :func:`constraint_weights`)."""
+    v = field(pr, v)
+    return sum(jnp.sum((gather(v[:, d], pr.j) - v[:, d, None]) * e[d], axis=1) for d in range(v.shape[1]))
+
+
+def constraint_gradient(pr: Pairs, e, p):
+    """(J^T P)_i = -sum_j (P_j + P_i) e_ij, (N, D) Pa/m: the adjoint of :func:`constraint_rate`,
+    a (P_j + P_i) pressure gradient with the kernel's derivative (every neighbour; P (N,) Pa)."""
+    p = field(pr, p)
+    pair = gather(p, pr.j) + p[:, None]
+    return jnp.stack([-jnp.sum(pair * ek, axis=1) for ek in e], axis=1)

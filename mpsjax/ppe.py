@@ -24,7 +24,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from . import neighbors
-from .operators import Pairs, gather
+from .operators import Pairs, constraint_gradient, constraint_rate, gather
 
 
 class SolveInfo(NamedTuple):
@@ -162,3 +162,38 @@ def solve(matvec: Callable, b, x0, precond, tol, maxiter: int):
 def dense_matrix(matvec: Callable, n: int, dtype=jnp.float64):
     """The matrix of a matvec, column by column (for tests on small scenes). (n, n)."""
     return jax.vmap(matvec, out_axes=1)(jnp.eye(n, dtype=dtype))
+
+
+
+def projection_operator(pr: Pairs, e, unknown, fluid, coef: float, diag_extra):
+    """The pressure equation of the exact projection (solver.laplacian = 'projection'): J J^T,
+    J = dC/dx the Jacobian of the number-density constraint C_i = n_i / n0 - 1 with respect to
+    the fluid particles' positions (:func:`mpsjax.operators.constraint_weights` gives its pair
+    vectors e, 1/m).
+
+    J v is the rate of C along the fluid's velocities v (:func:`mpsjax.operators.constraint_rate`)
+    and c J^T P the pressure gradient (:func:`mpsjax.operators.constraint_gradient`; coef c =
+    Reference.proj_coef makes it exact for a linear P on the lattice), so
+
+        (A P)_i = c (J J^T P)_i + (rho alpha / dt^2) P_i    (unknown rows, 1/m^2 Pa),
+
+    symmetric positive semi-definite by construction, and the correction u = u* - (dt/rho) c J^T P
+    is the orthogonal projection (in the fluid's velocities) of u* onto the fields with the rate
+    the source asks: its eigenvalues are 0 and 1, it never amplifies a velocity, and its density
+    part is a Newton step onto n = n0.  Rows with no fluid particle in reach (J_i = 0) are
+    identity rows: P = 0.  unknown, fluid: (N,) bool.
+
+    Returns (matvec (N,) -> (N,), diagonal (N,) for Jacobi, unknown (N,) bool as used).
+    """
+    fl = fluid.astype(pr.r2.dtype)
+    fl_j = gather(fl, pr.j)
+    esum = tuple(jnp.sum(ek, axis=1) for ek in e)
+    diag_jj = jnp.sum(fl_j * sum(ek * ek for ek in e), axis=1) + fl * sum(s * s for s in esum)  # |row i of J|^2
+    unknown = unknown & fluid & (diag_jj > 0)  # one constraint per interior fluid particle: J has full row rank
+    diag = jnp.where(unknown, coef * diag_jj + diag_extra, 1.0)
+
+    def matvec(x):
+        g = constraint_gradient(pr, e, jnp.where(unknown, x, 0.0))
+        return jnp.where(unknown, diag_extra * x + coef * constraint_rate(pr, e, g * fl[:, None]), x)
+
+    return matvec, diag, unknown

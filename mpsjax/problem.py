@@ -67,13 +67,14 @@ def static_of(cfg: Config, sc: scene_mod.Scene, spec: neighbors.NeighborSpec) ->
         gradient=s.gradient, gradient_correction=s.gradient_correction, wall_pressure=s.wall_pressure_in_gradient,
         clamp_negative=s.clamp_negative, density_source=s.density_source, laplacian_empty=s.laplacian_empty,
         cg_tol=s.cg_tol, cg_max_iter=s.cg_max_iter, cg_warm_start=s.cg_warm_start, cg_preconditioner=preconditioner(cfg, sc), source=s.source,
-        laplacian=s.laplacian)
+        laplacian=s.laplacian, split=s.pressure_split, density_correction=s.density_correction)
     surface = SurfaceOptions(threshold=s.surface_threshold, nd_beta=s.surface_nd_beta, fluid=s.surface_fluid,
                              wall=s.surface_wall, pressure=s.surface_pressure)
     regulariser = RegulariserOptions(
         collision=s.collision, stage=s.collision_stage, model=s.collision_model, distance=s.collision_distance * l0,
         restitution=s.restitution, dpc_lambda=s.dpc_lambda, dpc_p_min=s.dpc_p_min, dpc_distance=s.dpc_distance * l0,
-        shifting=s.shifting, shifting_max=s.shifting_max * l0, ds_distance=s.ds_distance * l0)
+        shifting=s.shifting, shifting_max=s.shifting_max * l0, ds_distance=s.ds_distance * l0,
+        shifting_form=s.shifting_form)
     return Static(
         dim=cfg.dim, l0=l0, dt=s.dt, ref=sc.ref, re_nd=s.re_nd * l0, re_lap=s.re_lap * l0, spec=spec, dtype=s.precision,
         extent=tuple(float(e) for e in sc.extent), closed=cfg.tank.closed, moving=cfg.motion.kind != "none",
@@ -97,6 +98,8 @@ def preconditioner(cfg: Config, sc: scene_mod.Scene) -> str:
     pc = cfg.solver.cg_preconditioner
     if pc != "auto":
         return pc
+    if cfg.solver.laplacian == "projection":  # matrix-free: no multigrid hierarchy to build
+        return "jacobi"
     return "multigrid" if int(np.sum(sc.kind != scene_mod.INACTIVE)) >= MULTIGRID_MIN_PARTICLES else "jacobi"
 
 

@@ -26,6 +26,7 @@ class RegulariserOptions(NamedTuple):
     shifting: float
     shifting_max: float  # m
     ds_distance: float  # m (DS reach: solver.ds_distance times l0)
+    shifting_form: str = "sum"
 
 
 def collide(pr: ops.Pairs, u, r, fluid, solid_j, dist_min: float, restitution: float, dt: float):
@@ -91,12 +92,19 @@ def dynamic_stabilization(pr: ops.Pairs, u, r, fluid, solid_j, reach: float, dt:
     return u + du, r + dt * du
 
 
-def shift(pr: ops.Pairs, fvec, surface, fluid, coef: float, max_shift: float, l0: float, dim: int, n0: float):
-    """Particle shifting: dr_i = -A l0^2 grad C_i, grad C_i = (D/n0) sum_j r_ij / r_ij^2 W (over all
-    neighbours, solids included), moving fluid particles down the concentration gradient without
-    changing their velocity.  Free-surface particles move only tangentially (normal from F).
-    Each shift is capped at max_shift (m). Returns (N, D) displacements, m."""
-    gc = (dim / n0) * ops.sum_rij(pr, pr.w_nd / pr.r2)
+def shift(pr: ops.Pairs, fvec, surface, fluid, coef: float, max_shift: float, l0: float, dim: int, n0: float,
+          form: str = "sum", n=None):
+    """Particle shifting: dr_i = -A l0^2 grad C_i, moving fluid particles down the concentration
+    gradient without changing their velocity.  form 'sum': grad C_i = (D/n0) sum_j r_ij / r_ij^2 W
+    (over all neighbours, solids included); 'diff': grad C_i = (D/n0) sum_j ((n_j - n_i)/n0)
+    r_ij / r_ij^2 W, the gradient of the number density field n (N,) itself.  Free-surface
+    particles move only tangentially (normal from F).  Each shift is capped at max_shift (m).
+    Returns (N, D) displacements, m."""
+    if form == "diff":
+        nn = ops.field(pr, n) / n0
+        gc = (dim / n0) * ops.sum_rij(pr, (ops.gather(nn, pr.j) - nn[:, None]) * pr.w_nd / pr.r2)
+    else:
+        gc = (dim / n0) * ops.sum_rij(pr, pr.w_nd / pr.r2)
     dr = -coef * l0**2 * gc
     nrm = fvec / jnp.maximum(ops.norm(fvec, axis=1, keepdims=True), 1e-30)
     dr = jnp.where(surface[:, None], dr - jnp.sum(dr * nrm, 1, keepdims=True) * nrm, dr)

@@ -53,6 +53,8 @@ class PressureOptions(NamedTuple):
     cg_preconditioner: str = "jacobi"
     source: str = "mixed"
     laplacian: str = "standard"
+    split: str = "none"
+    density_correction: str = "velocity"
 
 
 class Checks(NamedTuple):
@@ -254,6 +256,7 @@ class System(NamedTuple):
     rows: jnp.ndarray
     p_surf: object
     lap_max: jnp.ndarray
+    p_base: object = None
 
 
 def work_dtype(st: Static):
@@ -284,6 +287,8 @@ def explicit(state: State, params: Params, mk: Masks, st: Static, dt):
     """Stage 1, at r^n with last step's neighbour table: (u*, r*) (N, D) m/s, m; viscosity and
     gravity move the fluid only."""
     g = gravity_vector(st.dim, params.gravity, state.pos.dtype)
+    if st.pressure.split == "hydrostatic":  # gravity is balanced by the hydrostatic part of P (correction)
+        g = jnp.zeros_like(g)
     pr0 = ops.pairs(state.pos, state.nbr.idx, st.re_nd, st.re_lap, work_dtype(st))
     lap_u = ops.laplacian(pr0, state.vel, st.ref.lap_coef)
     u_star = jnp.where(mk.fluid[:, None], state.vel + dt * (params.viscosity * lap_u + g), state.vel)
@@ -347,13 +352,16 @@ def source(st: Static, params: Params, sf: SurfaceState, prs: ops.Pairs, u_star,
             rate = rate + jnp.abs(e) * rate + jnp.abs(rate) * e
         return -rho / (n0 * dt) * rate
     gamma = params.gamma
+    div = sf.div
+    if st.pressure.laplacian == "projection":  # the divergence J's projection removes: -(1/n0) Dn/Dt
+        div = -ops.density_rate(prs, u_star, st.re_nd) / n0
     dn = sf.n_star - n0
     if st.pressure.density_source == "compression":
         dn = jnp.maximum(dn, 0.0)
     elif st.pressure.density_source == "interior":
         near_surface = jnp.any(ops.gather(sf.surface, prs.j) & (prs.w_nd > 0), axis=1) | sf.surface
         dn = jnp.where(near_surface, jnp.maximum(dn, 0.0), dn)
-    return (1.0 - gamma) * rho / dt * sf.div - gamma * rho / dt**2 * dn / n0
+    return (1.0 - gamma) * rho / dt * div - gamma * rho / dt**2 * dn / n0
 
 
 def pressure_system(st: Static, params: Params, consts: Consts, hood: Neighbourhood, sf: SurfaceState, mk: Masks,
@@ -367,14 +375,27 @@ def pressure_system(st: Static, params: Params, consts: Consts, hood: Neighbourh
         w_hl = jnp.where(pr.valid, kernels.hl_weight(jnp.sqrt(pr.r2), st.re_lap, st.dim), 0.0).astype(pr.w_lap.dtype)
         pr, coef, n0_lap = pr._replace(w_lap=w_hl), ref.hl_coef, ref.n0_hl
     rho = params.density
+    p_surf = fs.value(sf.fvec, sf.n_star, mk.fluid & sf.surface, rho, params.gravity, st.surface, ref, st.l0)
+    if po.laplacian == "projection":
+        return projection_system(st, params, consts, hood, sf, mk, src, p_prev, p_surf, r_star, dt)
     b = jnp.where(sf.unknown, -src, 0.0)
     fw_j = (hood.fluid_j | hood.wall_j).astype(work_dtype(st))
-    p_surf = fs.value(sf.fvec, sf.n_star, mk.fluid & sf.surface, rho, params.gravity, st.surface, ref, st.l0)
-    if p_surf is not None:
-        # the known surface values move to the right-hand side of their unknown neighbours
-        known = ops.gather(p_surf, pr.j) * fw_j * ~ops.gather(sf.unknown, pr.j)
-        b = b + jnp.where(sf.unknown, coef * jnp.sum(pr.w_lap * known, axis=1), 0.0)
     empty_zero = mk.fluid if po.laplacian_empty == "zero" else None
+    p_base = None
+    known_d = p_surf
+    if po.split == "hydrostatic":
+        # solve for P - P_h, P_h = rho g . r* the hydrostatic field at the particles: the Dirichlet
+        # values and the empty support's P = 0 become -P_h; the warm start is shifted alike
+        p_base = hydrostatic_field(params, r_star, mk.fluid)
+        known_d = (0.0 if p_surf is None else p_surf) - p_base
+        p_prev = p_prev - p_base
+        if empty_zero is not None:
+            empty = jnp.maximum(n0_lap - jnp.sum(pr.w_lap, axis=1), 0.0)
+            b = b - jnp.where(sf.unknown & empty_zero, coef * empty * p_base, 0.0)
+    if known_d is not None:
+        # the known surface values move to the right-hand side of their unknown neighbours
+        known = ops.gather(known_d, pr.j) * fw_j * ~ops.gather(sf.unknown, pr.j)
+        b = b + jnp.where(sf.unknown, coef * jnp.sum(pr.w_lap * known, axis=1), 0.0)
     off, diag = ppe.operator_weights(pr, sf.unknown, fw_j, coef, rho * params.compressibility / dt**2,
                                      empty_zero, n0_lap)
     x0 = jnp.where(sf.unknown, p_prev, 0.0) if po.cg_warm_start else jnp.zeros_like(p_prev)
@@ -389,7 +410,60 @@ def pressure_system(st: Static, params: Params, consts: Consts, hood: Neighbourh
         prec = lambda r: multigrid.apply(hier, r, dims)  # noqa: E731
     else:
         prec = diag_r if po.cg_preconditioner == "jacobi" else jnp.ones_like(diag_r)
-    return System(matvec, b[rows], x0[rows], prec, rows, p_surf, jnp.max(cols))
+    return System(matvec, b[rows], x0[rows], prec, rows, p_surf, jnp.max(cols), p_base)
+
+
+def projection_system(st: Static, params: Params, consts: Consts, hood: Neighbourhood, sf: SurfaceState, mk: Masks,
+                      src, p_prev, p_surf, r_star, dt) -> System:
+    """Stage 6 under solver.laplacian = 'projection' (:func:`mpsjax.ppe.projection_operator`):
+    J J^T over the short pairs, on the fluid rows.  The unknown is the constraint's multiplier
+    M, the fluid's P (or P - P_h under solver.pressure_split = 'hydrostatic'); walls and dummies
+    carry M = 0, and the known surface values of M move to the right-hand side."""
+    wd = work_dtype(st)
+    rows, prs = consts.rows, hood.prs
+    e = ops.constraint_weights(prs, st.re_nd, st.ref.n0_nd)
+    diag_extra = params.density * params.compressibility / dt**2
+    c = st.ref.proj_coef
+    mv, diag, unknown = ppe.projection_operator(prs, e, sf.unknown, mk.fluid, c, diag_extra)
+    p_known = jnp.where(mk.fluid & sf.surface, 0.0 if p_surf is None else p_surf, 0.0)
+    p_base = None
+    if st.pressure.split == "hydrostatic":
+        p_base = jnp.where(mk.fluid, hydrostatic_field(params, r_star, mk.fluid), 0.0)
+        p_known = jnp.where(mk.fluid & ~unknown, p_known - p_base, 0.0)
+        p_prev = p_prev - p_base
+    fl = mk.fluid.astype(prs.r2.dtype)
+    b = -src - c * ops.constraint_rate(prs, e, fl[:, None] * ops.constraint_gradient(prs, e, p_known))
+    b = jnp.where(unknown, b, 0.0).astype(wd)
+    x0 = jnp.where(unknown, p_prev, 0.0).astype(wd) if st.pressure.cg_warm_start else jnp.zeros_like(b)
+    n = sf.unknown.shape[0]
+
+    def matvec(x):
+        return mv(jnp.zeros((n,), x.dtype).at[rows].set(x))[rows]
+
+    prec = diag[rows].astype(wd) if st.pressure.cg_preconditioner != "none" else jnp.ones((rows.shape[0],), wd)
+    return System(matvec, b[rows], x0[rows], prec, rows, p_surf, jnp.int32(0), p_base)
+
+
+def wall_pressure(params: Params, hood: Neighbourhood, mk: Masks, p, r_star):
+    """P (N,) Pa with each wall particle's value extrapolated from the fluid in reach (the
+    projection solves for the fluid only): sum_j W_ij (P_j + rho g (z_j - z_i)) / sum_j W_ij over
+    fluid neighbours j (re_nd, at r*), 0 with none.  The tank's own acceleration is left out."""
+    prs = hood.prs
+    w = prs.w_nd * hood.fluid_s
+    dz = prs.rij[-1]  # z_j - z_i
+    num = jnp.sum(w * (ops.gather(ops.field(prs, p), prs.j) + params.density * params.gravity * dz), axis=1)
+    den = jnp.sum(w, axis=1)
+    p_w = jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0)
+    return jnp.where(mk.wall, p_w.astype(p.dtype), p)
+
+
+def hydrostatic_field(params: Params, pos, fluid):
+    """P_h = rho g (z_top - z) (N,) Pa at positions pos (N, D) m, z_top the highest fluid
+    particle (fluid (N,) bool; held out of derivatives): the hydrostatic field whose gradient
+    rho g balances gravity exactly (solver.pressure_split = 'hydrostatic'), zero at a still
+    surface."""
+    z_top = jax.lax.stop_gradient(jnp.max(jnp.where(fluid, pos[:, -1], -jnp.inf)))
+    return params.density * params.gravity * (z_top - pos[:, -1])
 
 
 def pressure_solve(st: Static, sys_: System, unknown, p_prev):
@@ -397,16 +471,24 @@ def pressure_solve(st: Static, sys_: System, unknown, p_prev):
     Dirichlet value; negative pressure is clamped to 0 if solver.clamp_negative."""
     p, info = ppe.solve(sys_.matvec, sys_.b, sys_.x0, sys_.prec, st.pressure.cg_tol, st.pressure.cg_max_iter)
     p = jnp.zeros_like(p_prev).at[sys_.rows].set(p)
+    if sys_.p_base is not None:  # the solve's unknown was P - P_h
+        p = p + sys_.p_base
     p = jnp.where(unknown, p, 0.0 if sys_.p_surf is None else sys_.p_surf)
     if st.pressure.clamp_negative:
         p = jnp.maximum(p, 0.0)
     return p, info
 
 
-def correction(st: Static, hood: Neighbourhood, mk: Masks, p, rho, u_star, r_star, dt):
+def correction(st: Static, hood: Neighbourhood, mk: Masks, p, params: Params, u_star, r_star, dt):
     """Stage 7: the pressure gradient (solver.gradient, its correction, the walls' part) and the
     implicit correction of the fluid; (u, r) (N, D)."""
     po, prs = st.pressure, hood.prs
+    if po.laplacian == "projection":  # J^T M, the adjoint of the constraint's rate, M the fluid's multiplier
+        m = p - hydrostatic_field(params, r_star, mk.fluid) if po.split == "hydrostatic" else p
+        e = ops.constraint_weights(prs, st.re_nd, st.ref.n0_nd)
+        grad = st.ref.proj_coef * ops.constraint_gradient(prs, e, jnp.where(mk.fluid, m, 0.0))
+        u_new = jnp.where(mk.fluid[:, None], u_star - dt / params.density * grad, u_star)
+        return u_new, jnp.where(mk.fluid[:, None], r_star + dt * (u_new - u_star), r_star)
     if po.wall_pressure == "excluded":
         gmask = hood.fluid_s
         p_g = p
@@ -418,10 +500,38 @@ def correction(st: Static, hood: Neighbourhood, mk: Masks, p, rho, u_star, r_sta
     if po.gradient_correction:
         cmat = ops.correction_matrix(prs, gmask, st.dim, st.ref.n0_nd, 0.05 if st.dim == 2 else 0.01)
     push_only = hood.wall_s if po.wall_pressure == "repulsive" else None
+    rho = params.density
+    if po.split == "hydrostatic":  # grad P = grad (P - P_h) + rho g, and u* has no gravity
+        p_g = p_g - hydrostatic_field(params, r_star, mk.fluid)
     grad = ops.pressure_gradient(prs, p_g, gmask, st.dim, st.ref.n0_nd, po.gradient, cmat, push_only)
     u_new = jnp.where(mk.fluid[:, None], u_star - dt / rho * grad, u_star)
     r_new = jnp.where(mk.fluid[:, None], r_star + dt * (u_new - u_star), r_star)
     return u_new, r_new
+
+
+def density_position(st: Static, params: Params, consts: Consts, hood: Neighbourhood, sf: SurfaceState, mk: Masks,
+                     src, p_prev, u_star, r_star, dt):
+    """Stages 6-7 under solver.density_correction = 'position': two solves of the same equation,
+    one for the source's divergence part (its gradient corrects velocity and position, as the
+    one-solve step does) and one for its density part, -gamma (rho/dt^2)(n* - n0)/n0, whose
+    gradient moves the positions only, dr = -(dt^2/rho) grad P_n: a density error is undone
+    without leaving a velocity behind.  P_n only moves particles (a multiplier, not a force), so
+    the step's pressure, the one that accelerates the fluid and that the probes read, is P_div.
+    Returns (P_div (N,) Pa, SolveInfo of both (iterations summed), lap_max () int32, u (N, D), r (N, D))."""
+    src_div = (1.0 - params.gamma) * source(st, params._replace(gamma=jnp.zeros_like(params.gamma)), sf, hood.prs,
+                                            u_star, dt)
+    sys_d = pressure_system(st, params, consts, hood, sf, mk, src_div, p_prev, r_star, dt)
+    p_div, info_d = pressure_solve(st, sys_d, sf.unknown, p_prev)
+    u_new, r_new = correction(st, hood, mk, p_div, params, u_star, r_star, dt)
+    # the density part: P = 0 on the surface (its Dirichlet values are the first solve's), no clamp
+    st_n = st._replace(surface=st.surface._replace(pressure="zero"),
+                       pressure=st.pressure._replace(clamp_negative=False))
+    zero = jnp.zeros_like(p_prev)
+    sys_n = pressure_system(st_n, params, consts, hood, sf, mk, src - src_div, zero, r_star, dt)
+    p_n, info_n = pressure_solve(st_n, sys_n, sf.unknown, zero)
+    _, dr = correction(st, hood, mk, p_n, params, jnp.zeros_like(u_star), jnp.zeros_like(r_star), dt)
+    info = ppe.SolveInfo(info_d.iterations + info_n.iterations, jnp.maximum(info_d.residual, info_n.residual))
+    return p_div, info, jnp.maximum(sys_d.lap_max, sys_n.lap_max), u_new, jnp.where(mk.fluid[:, None], r_new + dr, r_new)
 
 
 def regularise(st: Static, hood: Neighbourhood, sf: SurfaceState, mk: Masks, p, params: Params, u_new, r_new, dt):
@@ -440,11 +550,11 @@ def regularise(st: Static, hood: Neighbourhood, sf: SurfaceState, mk: Masks, p, 
     u_new = jnp.where(mk.fluid[:, None], (1.0 - params.damping) * u_new, u_new)
     if rg.shifting > 0:
         r_new = r_new + reg.shift(hood.prs, sf.fvec, sf.surface, mk.fluid, rg.shifting, rg.shifting_max, st.l0, st.dim,
-                                  st.ref.n0_nd)
+                                  st.ref.n0_nd, rg.shifting_form, sf.n_star)
     return u_new, r_new
 
 
-def observe(st: Static, consts: Consts, hood: Neighbourhood, sf: SurfaceState, mk: Masks, sys_: System, info, p,
+def observe(st: Static, consts: Consts, hood: Neighbourhood, sf: SurfaceState, mk: Masks, info, lap_max, p,
             u_new, r_new, t1, mp, dt) -> Observables:
     """Stage 9: probes, gauges, front, wall force, volume, and the step's checks as one result code."""
     speed = jnp.where(mk.fluid, ops.norm(u_new, axis=1), 0.0)
@@ -465,7 +575,7 @@ def observe(st: Static, consts: Consts, hood: Neighbourhood, sf: SurfaceState, m
                              (cg_fail, result_mod.Result.CG), (cfl > st.checks.cfl_max, result_mod.Result.CFL),
                              (max_speed > st.checks.speed_max, result_mod.Result.SPEED)])
     nbr = hood.nbr
-    demand = neighbors.demand_of(nbr, sys_.lap_max)
+    demand = neighbors.demand_of(nbr, lap_max)
     return Observables(obs_p, gauges, front, consts.face_area @ p, max_speed, cfl, info.iterations, info.residual,
                        jnp.sum(sf.surface & mk.fluid).astype(jnp.int32), code, escaped, bad_index,
                        r_new[jnp.maximum(bad_index, 0)], hood.rebuilt, demand,
@@ -561,11 +671,18 @@ def _make_substep(st: Static, axis_name=None):
                                                                     axis_name)
         sf = nc(surface_stage, name="surface")(st, hood.prs, mk, u_star)
         src = nc(source, name="source")(st, params, sf, hood.prs, u_star, dt)
-        sys_ = nc(pressure_system, name="pressure_equation")(st, params, consts, hood, sf, mk, src, state.p, r_star, dt)
-        p, info = nc(pressure_solve, name="pressure_solve")(st, sys_, sf.unknown, state.p)
-        u_new, r_new = nc(correction, name="correction")(st, hood, mk, p, params.density, u_star, r_star, dt)
+        if st.pressure.density_correction == "position":
+            p, info, lap_max, u_new, r_new = nc(density_position, name="density_position")(st, params, consts, hood, sf, mk, src,
+                                                                                 state.p, u_star, r_star, dt)
+        else:
+            sys_ = nc(pressure_system, name="pressure_equation")(st, params, consts, hood, sf, mk, src, state.p, r_star, dt)
+            p, info = nc(pressure_solve, name="pressure_solve")(st, sys_, sf.unknown, state.p)
+            lap_max = sys_.lap_max
+            if st.pressure.laplacian == "projection":
+                p = nc(wall_pressure, name="wall_pressure")(params, hood, mk, p, r_star)
+            u_new, r_new = nc(correction, name="correction")(st, hood, mk, p, params, u_star, r_star, dt)
         u_new, r_new = nc(regularise, name="regulariser")(st, hood, sf, mk, p, params, u_new, r_new, dt)
-        obs = nc(observe, name="observables")(st, consts, hood, sf, mk, sys_, info, p, u_new, r_new, t1, mp, dt)
+        obs = nc(observe, name="observables")(st, consts, hood, sf, mk, info, lap_max, p, u_new, r_new, t1, mp, dt)
         return State(r_new, u_new, p, t1, state.step + 1, hood.nbr), obs
 
     return step

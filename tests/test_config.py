@@ -190,6 +190,10 @@ def test_any_value_of_a_numeric_field_is_a_config_error_or_valid(values, kind):
     for key, value in values.items():
         sec, _, name = key.rpartition(".")
         got = getattr(getattr(c, sec) if sec else c, name)
+        spec = config.SECTIONS.get(sec, {}).get(name)
+        if value is None and spec is not None and spec.optional:  # an optional field's None is "unset"
+            assert got is None, key
+            continue
         assert isinstance(got, (int, float)) and not isinstance(got, bool) and got == value, key
     assert config.loads(config.to_toml(c)) == c
 
@@ -206,3 +210,18 @@ def test_docs_config_page_is_the_generated_schema_page():
         assert line.split(" | ")[0] + " |" in page, line  # every key has its row
     out = subprocess.run([sys.executable, "-m", "mpsjax.config"], capture_output=True, text=True, check=True).stdout
     assert out == page
+
+
+@pytest.mark.parametrize("sets,key,words", [
+    ({"solver.laplacian": "projection", "solver.cg_preconditioner": "multigrid"}, "solver.cg_preconditioner", "projection"),
+    ({"solver.density_correction": "position", "solver.source": "hs"}, "solver.density_correction", "mixed"),
+    ({"solver.density_correction": "position", "solver.laplacian": "projection"}, "solver.density_correction", "standard"),
+    ({"solver.density_correction": "position", "solver.pressure_split": "hydrostatic"}, "solver.density_correction", "pressure_split"),
+])
+def test_step_forms_that_do_not_combine_are_config_errors(sets, key, words):
+    """The step's forms of issue 24 that are not built together (the projection has no assembled
+    matrix for multigrid; the position-only density correction splits the mixed source and is
+    built on the standard and 'hl' Laplacians without the split) are refused, naming the field."""
+    with pytest.raises(config.ConfigError) as e:
+        config.loads(GOOD, sets)
+    assert e.value.key == key and words in str(e.value)

@@ -156,3 +156,29 @@ def test_hydrostatic_2d_higher_order_laplacian(tmp_path):
         out[lap] = float(np.mean(np.array(d["P1"])[t > 0.3]))
     assert abs(out["hl"] / (RHO_G * 0.25) - 1) < 0.05, out
     assert abs(out["hl"] / out["standard"] - 1) < 0.01, out
+
+
+def test_hydrostatic_2d_step_forms(tmp_path):
+    """The step's forms of issue 24 hold the same still water: 0.5 s at l0 = 0.04 (float64),
+    P1 (d = 0.25 m) within 5 % of rho g d and within 2 % of the standard step's run beside it:
+    the hydrostatic split (solver.pressure_split, P - rho g (z_top - z) solved for), the density
+    term moving positions only (solver.density_correction, two solves) and the exact projection
+    with the split (solver.laplacian = 'projection', its wall pressure extrapolated from the
+    fluid).  Measured -4.3 % (standard), -4.5 % (split), -4.3 % (position), -4.3 % (projection):
+    six particles deep, the lattice's own offset.  A lost factor moves P1 by that factor (the
+    projection's proj_coef is 0.75; the split's P_h is 100 % of P1)."""
+    forms = {"standard": {}, "split": {"solver.pressure_split": "hydrostatic"},
+             "position": {"solver.density_correction": "position"},
+             "projection": {"solver.laplacian": "projection", "solver.pressure_split": "hydrostatic"}}
+    out = {}
+    for name, sets in forms.items():
+        cfg = config.load(os.path.join(CONFIGS, "hydrostatic.toml"), {**F64, "l0": 0.04, "run.end_time": 0.5, "run.settle_time": 0.1,
+                                                              "run.snapshot_times": [], "solver.density_source": "full", **sets})
+        s = simulate.run(cfg, str(tmp_path / name), progress=False)
+        assert s["status"] == "ok" and s["escaped_particles"] == 0, (name, s["status"])
+        d = read_series(str(tmp_path / name / "series.csv"))
+        t = np.array(d["time"])
+        out[name] = float(np.mean(np.array(d["P1"])[t > 0.3]))
+    for name, p1 in out.items():
+        assert abs(p1 / (RHO_G * 0.25) - 1) < 0.05, out
+        assert abs(p1 / out["standard"] - 1) < 0.02, out

@@ -162,3 +162,22 @@ def test_mixed_pairs_keep_float64_positions_differences():
     err_single = np.abs(np.asarray(ops.number_density(single))[inner] / ref.n0_nd - 1).max()
     assert err_mixed < 1e-6, err_mixed
     assert err_single > 100 * err_mixed and err_single > 1e-5, (err_single, err_mixed)
+
+
+def test_constraint_rate_and_gradient():
+    """operators.constraint_rate with operators.constraint_weights is Dn/Dt / n0
+    (operators.density_rate) for any velocity field, to round-off; and Reference.proj_coef times
+    constraint_gradient, the (P_j + P_i) gradient with the kernel's derivative, is exact for a
+    linear field in the lattice's interior (reference: grad(a . r) = a, to 1e-9 relative)."""
+    l0 = 0.01
+    pos, ref, pr = lattice_pairs(2, 12, l0)
+    rng = np.random.default_rng(0)
+    u = jnp.asarray(rng.normal(size=pos.shape))
+    e = ops.constraint_weights(pr, 2.1 * l0, ref.n0_nd)
+    np.testing.assert_allclose(np.asarray(ops.constraint_rate(pr, e, u)),
+                               np.asarray(ops.density_rate(pr, u, 2.1 * l0)) / ref.n0_nd, rtol=1e-12, atol=1e-9)
+    a = np.array([3000.0, -2000.0])
+    g = ref.proj_coef * np.asarray(ops.constraint_gradient(pr, e, jnp.asarray(pos @ a)))
+    interior = np.all((pos > 3 * l0) & (pos < 9 * l0), axis=1)
+    assert interior.sum() > 10
+    np.testing.assert_allclose(g[interior], np.broadcast_to(a, g[interior].shape), rtol=1e-9)

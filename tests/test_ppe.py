@@ -82,3 +82,46 @@ def test_restricted_rows_solve_the_same_system():
         np.testing.assert_allclose(x, x_dense, rtol=1e-8, atol=1e-8 * np.abs(x_dense).max())
     # too few column slots: the count says so (the step flags an overflow and the driver regrows)
     assert int(ppe.restrict(rows, pr.j, unknown, off, diag, kc - 1)[4].max()) > kc - 1
+
+
+def test_projection_operator_is_the_gram_matrix_of_the_density_constraint():
+    """solver.laplacian = 'projection': ppe.projection_operator is c J J^T with J = dC/dx of the
+    number-density constraint C = n/n0 - 1 over the fluid positions.  Reference: J assembled by
+    jax.jacfwd of operators.number_density on SMALL_TANK's lattice (jittered): the matvec equals
+    J J^T on the unknown rows to round-off, is symmetric positive definite there, its diagonal is
+    the Jacobi one, walls and dummies are identity rows (one constraint per interior fluid
+    particle: with the wall rows J J^T was singular), and P -> J^T P is the adjoint of the rate."""
+    from mpsjax import operators as ops
+
+    st, pr0, unknown, _ = _system()
+    _st, _params, consts, _sc = problem.split(config.loads(SMALL))
+    kind = np.asarray(consts.kind)
+    fluid = jnp.asarray(kind == scene.FLUID)
+    rng = np.random.default_rng(3)
+    pos = consts.rest + jnp.where(fluid[:, None], jnp.asarray(rng.normal(scale=0.05 * st.l0, size=consts.rest.shape)), 0.0)
+    state = problem.init_state(st, consts)
+    pr = ops.pairs(pos, state.nbr.idx, st.re_nd, st.re_lap)
+    e = ops.constraint_weights(pr, st.re_nd, st.ref.n0_nd)
+    c = st.ref.proj_coef
+    matvec, diag, unk = ppe.projection_operator(pr, e, unknown, fluid, c, 0.0)
+    unk = np.asarray(unk)
+    assert unk.any() and not (unk & (kind != scene.FLUID)).any()
+    fi = np.flatnonzero(kind == scene.FLUID)
+
+    def c_of(xf):
+        p2 = ops.pairs(pos.at[fi].set(xf), state.nbr.idx, st.re_nd, st.re_lap)
+        return ops.number_density(p2) / st.ref.n0_nd - 1.0
+
+    jac = np.asarray(jax.jacfwd(c_of)(pos[fi])).reshape(len(kind), -1)  # (N, 2 N_f)
+    n = len(kind)
+    a = np.asarray(ppe.dense_matrix(matvec, n))
+    iu = np.flatnonzero(unk)
+    ref = c * jac[iu] @ jac[iu].T
+    np.testing.assert_allclose(a[np.ix_(iu, iu)], ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
+    assert np.linalg.eigvalsh(a[np.ix_(iu, iu)]).min() > 0
+    np.testing.assert_allclose(np.asarray(diag)[iu], np.diag(ref), rtol=1e-10)
+    rest = np.setdiff1d(np.arange(n), iu)
+    np.testing.assert_array_equal(a[np.ix_(rest, rest)], np.eye(rest.size))
+    p = jnp.asarray(rng.normal(size=n))
+    np.testing.assert_allclose(np.asarray(ops.constraint_gradient(pr, e, p))[fi].ravel(), jac.T @ np.asarray(p),
+                               rtol=1e-10, atol=1e-10 * np.abs(jac.T @ np.asarray(p)).max())

@@ -95,3 +95,27 @@ def test_ds_restores_the_pair_distance_and_conserves_momentum():
     assert float(r[0, 0]) == pytest.approx(-0.3 * L0, rel=1e-12)
     np.testing.assert_allclose(r[1], r0[1], atol=1e-15)
     np.testing.assert_allclose(u[1], u0[1], atol=1e-15)
+
+
+def test_shifting_diff_form_is_zero_for_a_uniform_density():
+    """shift(form='diff'), the gradient of the number density field (solver.shifting_form), is 0
+    wherever n is uniform, at a truncated edge too, where the default 'sum' form (the gradient of a
+    constant concentration, sum_j r_ij W / r^2) pushes the edge rows inwards-out; reference: the
+    pair differences n_j - n_i vanish."""
+    l0 = 0.01
+    g = np.meshgrid(*[(np.arange(8) + 0.5) * l0] * 2, indexing="ij")
+    pos = jnp.asarray(np.stack([x.ravel() for x in g], 1))
+    from mpsjax import kernels, neighbors
+    ref = kernels.reference(2, l0, 2.1, 4.0)
+    active = np.ones(pos.shape[0], bool)
+    spec = neighbors.allocate(np.asarray(pos), active, 4 * l0, np.asarray(pos).min(0) - l0, np.asarray(pos).max(0) + l0)
+    pr = ops.pairs(pos, neighbors.build(spec, pos, jnp.asarray(active)).idx, 2.1 * l0, 4 * l0)
+    from mpsjax.regularisers import shift
+    no_surface = jnp.zeros(pos.shape[0], bool)
+    fluid = jnp.ones(pos.shape[0], bool)
+    fvec = jnp.zeros_like(pos)
+    n = jnp.full(pos.shape[0], ref.n0_nd)
+    d_sum = np.asarray(shift(pr, fvec, no_surface, fluid, 0.01, 0.1 * l0, l0, 2, ref.n0_nd))
+    d_diff = np.asarray(shift(pr, fvec, no_surface, fluid, 0.01, 0.1 * l0, l0, 2, ref.n0_nd, "diff", n))
+    assert np.abs(d_sum).max() > 1e-6 * l0
+    np.testing.assert_allclose(d_diff, 0.0, atol=1e-15)

@@ -82,6 +82,50 @@ def test_source_forms_at_rest_and_in_expansion():
     np.testing.assert_allclose(ecs, hs, rtol=1e-12)
 
 
+def _one_step(sets: dict, squeeze: float):
+    """One step of a 0.2 x 0.2 m tank filled to 0.1 m (l0 = 0.02, float64, gravity 0, at rest) whose
+    fluid lattice is squeezed towards the tank's centre by ``squeeze`` (n > n0 inside):
+    (fluid velocities before/after (N_f, D), mean fluid number-density error before/after)."""
+    from mpsjax import operators as ops
+
+    cfg = config.loads("[tank]\nlength = 0.2\nheight = 0.2\nfill_depth = 0.1\n",
+                       {"l0": 0.02, "fluid.gravity": 0.0, "solver.precision": "float64", "solver.cg_tol": 1e-12,
+                        "solver.density_source": "full", "solver.gamma": 0.2, "solver.shifting": 0.0, "solver.speed_max": 50.0,
+                        **sets})
+    prob = problem.build(cfg)
+    st, consts = prob.static, prob.consts
+    state = problem.init_state(st, consts, prob.params)
+    fluid = np.asarray(consts.kind) == FLUID
+    centre = np.asarray(state.pos)[fluid].mean(0)
+    pos = np.asarray(state.pos).copy()
+    pos[fluid] = centre + (pos[fluid] - centre) * (1.0 - squeeze)
+    state = state._replace(pos=jnp.asarray(pos))
+
+    def n_err(s):
+        pr = ops.pairs(s.pos, s.nbr.idx, st.re_nd, st.re_lap)
+        interior = fluid & (np.asarray(ops.number_density(pr)) > 0.97 * st.ref.n0_nd)
+        return float(np.mean(np.asarray(ops.number_density(pr))[interior] / st.ref.n0_nd - 1.0))
+
+    s1, obs = jax.jit(step.make_step(st))(state, prob.params, consts)
+    assert int(obs.result) == 0
+    return np.asarray(s1.vel)[fluid], n_err(state), n_err(s1)
+
+
+def test_density_correction_position_moves_positions_only():
+    """solver.density_correction = 'position' (issue 24): the density term's pressure moves the
+    particles and leaves no velocity behind.  Still, weightless fluid squeezed by 3 %: the
+    one-solve step turns the density error into velocity (reference: u* = 0, so any velocity after
+    the step is the density term's; measured 1.7 m/s), the two-solve step leaves the velocity at
+    exactly 0 and undoes as much of the compression (mean interior error 4.90 % -> 3.02 %,
+    against 3.08 % in one solve: within 10 % of the one-solve step's reduction)."""
+    u_v, e0, e_v = _one_step({}, 0.03)
+    u_p, e0p, e_p = _one_step({"solver.density_correction": "position"}, 0.03)
+    assert e0 > 0.01 and abs(e0p - e0) < 1e-12
+    assert np.abs(u_v).max() > 1e-3
+    assert np.abs(u_p).max() == 0.0
+    assert e_v < e0 and abs((e0 - e_p) / (e0 - e_v) - 1) < 0.1
+
+
 def test_substep_count_meets_the_cfl_and_viscous_limits():
     """step.substep_count (solver.dt_control = 'cfl'): the smallest k in [1, max_substeps] with
     (max fluid |u| + g dt) (dt/k) / l0 <= cfl_target and nu (dt/k) / l0^2 <= 0.2 (step.VISCOUS_NUMBER);

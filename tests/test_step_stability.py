@@ -26,6 +26,20 @@ def test_spectrum_row_reads_a_known_matrix():
     assert row["mode_wall_share"] == pytest.approx(1.0)
 
 
+def test_attribution_splits_a_known_growth():
+    """attribution: lambda - 1 of the largest eigenvalue split by path, w^H (J - J_s) v / w^H v.
+    A 2 x 2 step whose growth 0.01 is 0.004 from one path and 0.006 from another (J = I + A + B,
+    A, B upper triangular so the largest eigenvalue is 1.01 on the first axis): each path's share
+    is read back, and 'rest' is what the pressure force's path leaves."""
+    a = np.array([[0.004, 0.3], [0.0, -0.5]])
+    b = np.array([[0.006, 0.1], [0.0, 0.0]])
+    jac = np.eye(2) + a + b
+    out = step_stability.attribution(jac, {"gradient": jac - a, "shifting": jac - b})
+    assert out["via_gradient"] == pytest.approx(0.004, abs=1e-6)
+    assert out["via_shifting"] == pytest.approx(0.006, abs=1e-6)
+    assert out["rest"] == pytest.approx(0.006, abs=1e-6)
+
+
 def test_step_jacobian_matches_central_differences():
     """A column of the jvp Jacobian against (step(z + h e) - step(z - h e)) / 2h, float64, coarse
     still water: through the pressure solve's adjoint, not CG unrolled, so they agree closely."""
