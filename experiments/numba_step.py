@@ -704,7 +704,7 @@ def jax_stages(st):
         src = S.source(st, params, sf, hood.prs, u_star, dt)
         sys_ = S.pressure_system(st, params, consts, hood, sf, mk, src, state.p, r_star, dt)
         p, info = S.pressure_solve(st, sys_, sf.unknown, state.p)
-        u_c, r_c = S.correction(st, hood, mk, p, params, u_star, r_star, dt)
+        u_c, r_c = S.correction(st, hood, sf, mk, p, params, u_star, r_star, dt)
         u_new, r_new = S.regularise(st, hood, sf, mk, p, params, u_c, r_c, dt)
         return {"u*": u_star, "r*": r_star, "n*": sf.n_star, "F": sf.fvec, "div u*": sf.div, "surface": sf.surface,
                 "unknown": sf.unknown, "src": src, "p": p, "cg": info.iterations, "u corrected": u_c,

@@ -57,28 +57,31 @@ from mpsjax.scene import FLUID  # noqa: E402
 
 import still_water  # noqa: E402
 
-# --freeze: the function whose output is held, as (module, name); mpsjax.step calls each through
-# its module when traced
-FREEZE = {"pressure": (step_mod, "pressure_solve"), "source": (step_mod, "source"),
-          "gradient": (step_mod.ops, "pressure_gradient"), "shifting": (step_mod.reg, "shift"),
-          "divergence": (step_mod.ops, "divergence"), "density": (step_mod.ops, "number_density"),
-          "cmatrix": (step_mod.ops, "correction_matrix")}
+# --freeze: the functions whose outputs are held, as (module, name) pairs (a path's function under
+# each form of the step: solver.laplacian = 'projection' has its own gradient and divergence);
+# mpsjax.step calls each through its module when traced
+FREEZE = {"pressure": [(step_mod, "pressure_solve")], "source": [(step_mod, "source")],
+          "gradient": [(step_mod.ops, "pressure_gradient"), (step_mod.ops, "constraint_gradient")],
+          "shifting": [(step_mod.reg, "shift")],
+          "divergence": [(step_mod.ops, "divergence"), (step_mod.ops, "density_rate")],
+          "density": [(step_mod.ops, "number_density")], "cmatrix": [(step_mod.ops, "correction_matrix")]}
 
 
 @contextlib.contextmanager
 def frozen(stage: str | None):
-    """While active, the function ``FREEZE[stage]`` returns its outputs through
+    """While active, the functions ``FREEZE[stage]`` return their outputs through
     ``lax.stop_gradient``: the same values, no derivative along that path (None: no change)."""
     if stage in (None, "none"):
         yield
         return
-    mod, name = FREEZE[stage]
-    orig = getattr(mod, name)
-    setattr(mod, name, lambda *a, **k: jax.tree.map(jax.lax.stop_gradient, orig(*a, **k)))
+    saved = [(mod, name, getattr(mod, name)) for mod, name in FREEZE[stage]]
+    for mod, name, orig in saved:
+        setattr(mod, name, lambda *a, _f=orig, **k: jax.tree.map(jax.lax.stop_gradient, _f(*a, **k)))
     try:
         yield
     finally:
-        setattr(mod, name, orig)
+        for mod, name, orig in saved:
+            setattr(mod, name, orig)
 
 
 def still_state(cfg, before: float):
@@ -174,6 +177,8 @@ def main(argv=None):
     ap.add_argument("--attribute", action="store_true",
                     help="also split the largest eigenvalue's growth by path (one Jacobian per FREEZE path)")
     a = ap.parse_args(argv)
+    if a.attribute and a.freeze != "none":
+        ap.error("--attribute compares the full Jacobian with one path frozen at a time: leave --freeze out")
     rows = []
     for name, (label, ov) in still_water.VARIANTS.items():
         if a.only and name not in a.only:

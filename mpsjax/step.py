@@ -389,6 +389,7 @@ def pressure_system(st: Static, params: Params, consts: Consts, hood: Neighbourh
         p_base = hydrostatic_field(params, r_star, mk.fluid)
         known_d = (0.0 if p_surf is None else p_surf) - p_base
         p_prev = p_prev - p_base
+        b = b - jnp.where(sf.unknown, rho * params.compressibility / dt**2 * p_base, 0.0)  # compressibility on P
         if empty_zero is not None:
             empty = jnp.maximum(n0_lap - jnp.sum(pr.w_lap, axis=1), 0.0)
             b = b - jnp.where(sf.unknown & empty_zero, coef * empty * p_base, 0.0)
@@ -422,7 +423,7 @@ def projection_system(st: Static, params: Params, consts: Consts, hood: Neighbou
     wd = work_dtype(st)
     rows, prs = consts.rows, hood.prs
     e = ops.constraint_weights(prs, st.re_nd, st.ref.n0_nd)
-    diag_extra = params.density * params.compressibility / dt**2
+    diag_extra = jnp.asarray(params.density * params.compressibility / dt**2, wd)  # the solve's dtype ('mixed')
     c = st.ref.proj_coef
     mv, diag, unknown = ppe.projection_operator(prs, e, sf.unknown, mk.fluid, c, diag_extra)
     p_known = jnp.where(mk.fluid & sf.surface, 0.0 if p_surf is None else p_surf, 0.0)
@@ -433,6 +434,8 @@ def projection_system(st: Static, params: Params, consts: Consts, hood: Neighbou
         p_prev = p_prev - p_base
     fl = mk.fluid.astype(prs.r2.dtype)
     b = -src - c * ops.constraint_rate(prs, e, fl[:, None] * ops.constraint_gradient(prs, e, p_known))
+    if p_base is not None:  # the compressibility acts on P, not on P - P_h
+        b = b - diag_extra * p_base
     b = jnp.where(unknown, b, 0.0).astype(wd)
     x0 = jnp.where(unknown, p_prev, 0.0).astype(wd) if st.pressure.cg_warm_start else jnp.zeros_like(b)
     n = sf.unknown.shape[0]
@@ -444,17 +447,21 @@ def projection_system(st: Static, params: Params, consts: Consts, hood: Neighbou
     return System(matvec, b[rows], x0[rows], prec, rows, p_surf, jnp.int32(0), p_base)
 
 
-def wall_pressure(params: Params, hood: Neighbourhood, mk: Masks, p, r_star):
-    """P (N,) Pa with each wall particle's value extrapolated from the fluid in reach (the
+def wall_pressure(st: Static, params: Params, hood: Neighbourhood, mk: Masks, unknown, p):
+    """P (N,) Pa with each unknown wall particle's value extrapolated from the fluid in reach (the
     projection solves for the fluid only): sum_j W_ij (P_j + rho g (z_j - z_i)) / sum_j W_ij over
-    fluid neighbours j (re_nd, at r*), 0 with none.  The tank's own acceleration is left out."""
+    fluid neighbours j (re_nd, at r*), 0 with none, then the clamp (solver.clamp_negative) as the
+    solve's own values get it; walls on the free surface keep 0.  The tank's own acceleration is
+    left out.  unknown: (N,) bool, the pressure equation's unknowns."""
     prs = hood.prs
     w = prs.w_nd * hood.fluid_s
     dz = prs.rij[-1]  # z_j - z_i
     num = jnp.sum(w * (ops.gather(ops.field(prs, p), prs.j) + params.density * params.gravity * dz), axis=1)
     den = jnp.sum(w, axis=1)
-    p_w = jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0)
-    return jnp.where(mk.wall, p_w.astype(p.dtype), p)
+    p_w = jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0).astype(p.dtype)
+    if st.pressure.clamp_negative:
+        p_w = jnp.maximum(p_w, 0.0)
+    return jnp.where(mk.wall & unknown, p_w, p)
 
 
 def hydrostatic_field(params: Params, pos, fluid):
@@ -479,7 +486,18 @@ def pressure_solve(st: Static, sys_: System, unknown, p_prev):
     return p, info
 
 
-def correction(st: Static, hood: Neighbourhood, mk: Masks, p, params: Params, u_star, r_star, dt):
+def isolated_weight(st: Static, params: Params, sf: SurfaceState, mk: Masks, dt):
+    """Under solver.pressure_split = 'hydrostatic' u* has no gravity, which the exact gradient of
+    P_h gives back; a fluid particle with n* < 0.5 n0 (isolated, a splash: too few neighbours for
+    that gradient) gets g dt back here instead (N, D) m/s; 0 without the split."""
+    if st.pressure.split != "hydrostatic":
+        return 0.0
+    g = gravity_vector(st.dim, params.gravity, jnp.asarray(dt).dtype)  # the state's dtype
+    isolated = mk.fluid & (sf.n_star < 0.5 * st.ref.n0_nd)
+    return jnp.where(isolated[:, None], dt * g, 0.0)
+
+
+def correction(st: Static, hood: Neighbourhood, sf: SurfaceState, mk: Masks, p, params: Params, u_star, r_star, dt):
     """Stage 7: the pressure gradient (solver.gradient, its correction, the walls' part) and the
     implicit correction of the fluid; (u, r) (N, D)."""
     po, prs = st.pressure, hood.prs
@@ -487,7 +505,8 @@ def correction(st: Static, hood: Neighbourhood, mk: Masks, p, params: Params, u_
         m = p - hydrostatic_field(params, r_star, mk.fluid) if po.split == "hydrostatic" else p
         e = ops.constraint_weights(prs, st.re_nd, st.ref.n0_nd)
         grad = st.ref.proj_coef * ops.constraint_gradient(prs, e, jnp.where(mk.fluid, m, 0.0))
-        u_new = jnp.where(mk.fluid[:, None], u_star - dt / params.density * grad, u_star)
+        u_new = jnp.where(mk.fluid[:, None], u_star - dt / params.density * grad + isolated_weight(st, params, sf, mk, dt),
+                          u_star)
         return u_new, jnp.where(mk.fluid[:, None], r_star + dt * (u_new - u_star), r_star)
     if po.wall_pressure == "excluded":
         gmask = hood.fluid_s
@@ -504,7 +523,7 @@ def correction(st: Static, hood: Neighbourhood, mk: Masks, p, params: Params, u_
     if po.split == "hydrostatic":  # grad P = grad (P - P_h) + rho g, and u* has no gravity
         p_g = p_g - hydrostatic_field(params, r_star, mk.fluid)
     grad = ops.pressure_gradient(prs, p_g, gmask, st.dim, st.ref.n0_nd, po.gradient, cmat, push_only)
-    u_new = jnp.where(mk.fluid[:, None], u_star - dt / rho * grad, u_star)
+    u_new = jnp.where(mk.fluid[:, None], u_star - dt / rho * grad + isolated_weight(st, params, sf, mk, dt), u_star)
     r_new = jnp.where(mk.fluid[:, None], r_star + dt * (u_new - u_star), r_star)
     return u_new, r_new
 
@@ -522,16 +541,17 @@ def density_position(st: Static, params: Params, consts: Consts, hood: Neighbour
                                             u_star, dt)
     sys_d = pressure_system(st, params, consts, hood, sf, mk, src_div, p_prev, r_star, dt)
     p_div, info_d = pressure_solve(st, sys_d, sf.unknown, p_prev)
-    u_new, r_new = correction(st, hood, mk, p_div, params, u_star, r_star, dt)
-    # the density part: P = 0 on the surface (its Dirichlet values are the first solve's), no clamp
-    st_n = st._replace(surface=st.surface._replace(pressure="zero"),
-                       pressure=st.pressure._replace(clamp_negative=False))
+    u_new, r_new = correction(st, hood, sf, mk, p_div, params, u_star, r_star, dt)
+    # the density part: the same matrix, P = 0 on the surface (the Dirichlet values are the first
+    # solve's), from a zero start, no clamp
+    wd = work_dtype(st)
+    b_n = jnp.where(sf.unknown, -(src - src_div), 0.0).astype(wd)[sys_d.rows]
+    sys_n = sys_d._replace(b=b_n, x0=jnp.zeros_like(b_n), p_surf=None)
     zero = jnp.zeros_like(p_prev)
-    sys_n = pressure_system(st_n, params, consts, hood, sf, mk, src - src_div, zero, r_star, dt)
-    p_n, info_n = pressure_solve(st_n, sys_n, sf.unknown, zero)
-    _, dr = correction(st, hood, mk, p_n, params, jnp.zeros_like(u_star), jnp.zeros_like(r_star), dt)
+    p_n, info_n = pressure_solve(st._replace(pressure=st.pressure._replace(clamp_negative=False)), sys_n, sf.unknown, zero)
+    _, dr = correction(st, hood, sf, mk, p_n, params, jnp.zeros_like(u_star), jnp.zeros_like(r_star), dt)
     info = ppe.SolveInfo(info_d.iterations + info_n.iterations, jnp.maximum(info_d.residual, info_n.residual))
-    return p_div, info, jnp.maximum(sys_d.lap_max, sys_n.lap_max), u_new, jnp.where(mk.fluid[:, None], r_new + dr, r_new)
+    return p_div, info, sys_d.lap_max, u_new, jnp.where(mk.fluid[:, None], r_new + dr, r_new)
 
 
 def regularise(st: Static, hood: Neighbourhood, sf: SurfaceState, mk: Masks, p, params: Params, u_new, r_new, dt):
@@ -679,8 +699,8 @@ def _make_substep(st: Static, axis_name=None):
             p, info = nc(pressure_solve, name="pressure_solve")(st, sys_, sf.unknown, state.p)
             lap_max = sys_.lap_max
             if st.pressure.laplacian == "projection":
-                p = nc(wall_pressure, name="wall_pressure")(params, hood, mk, p, r_star)
-            u_new, r_new = nc(correction, name="correction")(st, hood, mk, p, params, u_star, r_star, dt)
+                p = nc(wall_pressure, name="wall_pressure")(st, params, hood, mk, sf.unknown, p)
+            u_new, r_new = nc(correction, name="correction")(st, hood, sf, mk, p, params, u_star, r_star, dt)
         u_new, r_new = nc(regularise, name="regulariser")(st, hood, sf, mk, p, params, u_new, r_new, dt)
         obs = nc(observe, name="observables")(st, consts, hood, sf, mk, info, lap_max, p, u_new, r_new, t1, mp, dt)
         return State(r_new, u_new, p, t1, state.step + 1, hood.nbr), obs

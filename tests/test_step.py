@@ -146,3 +146,37 @@ def test_substep_count_meets_the_cfl_and_viscous_limits():
     assert k(state, prob.params._replace(viscosity=jnp.asarray(1.0))) == 8
     assert problem.build(config.loads("[tank]\nlength = 0.2\nheight = 0.2\nfill_depth = 0.1\n", {"l0": 0.02})
                          ).static.time_step == step.TimeStepOptions("fixed", 0.2, 1)
+
+
+def test_hydrostatic_split_keeps_an_isolated_particles_weight():
+    """solver.pressure_split = 'hydrostatic' takes gravity out of u* and gives it back through the
+    exact gradient of P_h; a particle lifted clear of the water (no neighbour) has no gradient,
+    and must still fall: after one step its vertical speed is -g dt, as without the split
+    (reference: free fall)."""
+    from mpsjax import scene
+
+    for sets in ({}, {"solver.pressure_split": "hydrostatic"}):
+        cfg = config.loads("[tank]\nlength = 0.2\nheight = 0.3\nfill_depth = 0.1\n", {"l0": 0.02, "solver.precision": "float64", **sets})
+        prob = problem.build(cfg)
+        st, consts = prob.static, prob.consts
+        state = problem.init_state(st, consts, prob.params)
+        fl = np.flatnonzero(np.asarray(consts.kind) == scene.FLUID)
+        i = fl[np.argmax(np.asarray(state.pos)[fl, 1])]
+        pos = np.asarray(state.pos).copy()
+        pos[i] = [0.1, 0.22]
+        s1, obs = jax.jit(step.make_step(st))(state._replace(pos=jnp.asarray(pos)), prob.params, consts)
+        assert int(obs.result) == 0
+        np.testing.assert_allclose(float(s1.vel[i, 1]), -9.81 * st.dt, rtol=1e-12)
+
+
+def test_projection_steps_under_mixed_precision():
+    """solver.laplacian = 'projection' under 'mixed' precision (float32 solve, float64 state):
+    one step of a small tank ends OK, its pressure finite and, with the clamp, nowhere negative
+    (the wall values extrapolated before the clamp)."""
+    cfg = config.loads("[tank]\nlength = 0.2\nheight = 0.2\nfill_depth = 0.1\n",
+                       {"l0": 0.02, "solver.precision": "mixed", "solver.laplacian": "projection"})
+    prob = problem.build(cfg)
+    state = problem.init_state(prob.static, prob.consts, prob.params)
+    s1, obs = jax.jit(step.make_step(prob.static))(state, prob.params, prob.consts)
+    p = np.asarray(s1.p)
+    assert int(obs.result) == 0 and np.all(np.isfinite(p)) and p.min() >= 0.0 and p.max() > 0.0
