@@ -48,6 +48,12 @@ def weight_np(r, re):
     return np.where(r < re, re / (0.85 * r + 0.15 * re) - 1.0, 0.0)
 
 
+def weight_derivative_np(r, re):
+    """NumPy twin of :func:`weight_derivative` for host-side set-up."""
+    r = np.asarray(r, dtype=float)
+    return np.where(r < re, -0.85 * re / (0.85 * r + 0.15 * re) ** 2, 0.0)
+
+
 class Reference(NamedTuple):
     """Reference constants (python floats, so they are static).
 
@@ -94,8 +100,7 @@ def reference(dim: int, l0: float, re_nd: float, re_lap: float) -> Reference:
     f = (dim / n0_nd) * ((-off[half]) / r[half, None] * w_nd[half, None]).sum(axis=0)
     f0 = float(np.linalg.norm(f))
     w_hl = hl_weight_np(r, re_lap * l0, dim)
-    re = re_nd * l0
-    dw = np.where(r < re, 0.85 * re / (0.85 * r + 0.15 * re) ** 2, 0.0)  # |W'|
+    dw = -weight_derivative_np(r, re_nd * l0)  # |W'|
     return Reference(n0_nd, n0_lap, lam, f0, 2.0 * dim / (n0_lap * lam), float(w_hl.sum()),
                      float(2.0 * dim / (w_hl * r**2).sum()), float(dim * n0_nd / (dw * r).sum()))
 

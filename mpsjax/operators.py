@@ -194,8 +194,7 @@ def constraint_weights(pr: Pairs, re: float, n0: float):
 def constraint_rate(pr: Pairs, e, v):
     """(J v)_i = sum_j (v_j - v_i) . e_ij, 1/s: the rate of C_i = n_i / n0 - 1 when the particles
     move with v (N, D), m/s (:func:`density_rate` / n0 for e of :func:`constraint_weights`)."""
-    v = field(pr, v)
-    return sum(jnp.sum((gather(v[:, d], pr.j) - v[:, d, None]) * e[d], axis=1) for d in range(v.shape[1]))
+    return sum(jnp.sum(dv * ek, axis=1) for dv, ek in zip(differences(pr, v), e))
 
 
 def constraint_gradient(pr: Pairs, e, p):
